@@ -1,0 +1,146 @@
+"""TorchRL `EnvBase` around the batched world: per-robot keys under ("agents", ...)."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from vorl_trl.env.config import EnvConfig, RewardConfig, resolve_device
+from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
+from vorl_trl.env.observation import CHANNELS, local_observation
+from vorl_trl.env.world import World
+
+
+class ExplorationEnv(EnvBase):
+    """B exploration worlds of N robots each, `batch_size=[B]`.
+
+    Inputs: ("agents", "action") [B, N] in 0..4, and optionally ("agents", "fidelity") [B, N]
+    (the executor's p_{i,t}), which is passed to the goal provider. Outputs per robot:
+    "observation" [B, N, 5, S, S] (channels of `CHANNELS`), "goal_vec" [B, N, 2], "action_mask"
+    [B, N, 5], "goal" [B, N, 2] (-1 for none), "reached" [B, N, 1], "reward" [B, N, 1]; shared
+    "done"/"terminated" (explored) /"truncated" (T_max) [B, 1] at the root.
+    """
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        cfg: EnvConfig,
+        batch_size: int,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        goal_provider: GoalProvider | None = None,
+        world_offset: int = 0,
+    ):
+        dev = resolve_device(device)
+        super().__init__(device=dev, batch_size=torch.Size([batch_size]))
+        self.cfg = cfg
+        self.world = World(cfg, batch_size, seed=seed, device=dev, world_offset=world_offset)
+        self.goal_provider = goal_provider or NearestFrontierGoals(cfg.reassign_every)
+        self._make_specs()
+
+    def _make_specs(self) -> None:
+        B, N = self.world.B, self.world.N
+        side = 2 * self.cfg.R_obs + 1
+        agents = Composite(
+            observation=Bounded(0.0, 1.0, shape=(B, N, len(CHANNELS), side, side), dtype=torch.float32),
+            goal_vec=Bounded(-1.0, 1.0, shape=(B, N, 2), dtype=torch.float32),
+            action_mask=Binary(n=5, shape=(B, N, 5), dtype=torch.bool),
+            goal=Unbounded(shape=(B, N, 2), dtype=torch.int64),
+            reached=Binary(n=1, shape=(B, N, 1), dtype=torch.bool),
+            shape=(B, N),
+        )
+        self.observation_spec = Composite(agents=agents, shape=(B,))
+        self.action_spec = Composite(
+            agents=Composite(action=Categorical(5, shape=(B, N)), shape=(B, N)), shape=(B,)
+        )
+        self.reward_spec = Composite(
+            agents=Composite(reward=Unbounded(shape=(B, N, 1)), shape=(B, N)), shape=(B,)
+        )
+        flag = Categorical(2, shape=(B, 1), dtype=torch.bool)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(B,))
+
+    # ------------------------------------------------------------------
+    def _observe(self, reached: torch.Tensor) -> TensorDict:
+        w = self.world
+        window, goal_vec = local_observation(
+            w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs
+        )
+        agents = TensorDict(
+            {
+                "observation": window,
+                "goal_vec": goal_vec,
+                "action_mask": w.action_mask(),
+                "goal": w.goals.clone(),
+                "reached": reached.unsqueeze(-1),
+            },
+            batch_size=(w.B, w.N),
+            device=self.device,
+        )
+        terminated = w.success.unsqueeze(1)
+        return TensorDict(
+            {
+                "agents": agents,
+                "done": w.done.unsqueeze(1).clone(),
+                "terminated": (w.done & w.success).unsqueeze(1),
+                "truncated": (w.done & ~terminated.squeeze(1)).unsqueeze(1),
+            },
+            batch_size=(w.B,),
+            device=self.device,
+        )
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        w = self.world
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(w.B).to(self.device)
+        mask = torch.ones(w.B, dtype=torch.bool, device=self.device) if mask is None else mask
+        w.reset(mask)
+        self.goal_provider.update(w, mask=mask)
+        return self._observe(torch.zeros(w.B, w.N, dtype=torch.bool, device=self.device))
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        w = self.world
+        actions = tensordict.get(("agents", "action"))
+        fidelity = tensordict.get(("agents", "fidelity"), None)
+        active = ~w.done
+        info = w.step(actions)
+        reward = shaped_reward(self.cfg.reward, info.reached, info.moved, info.collision)
+        reward = reward * active.unsqueeze(1)
+        self.goal_provider.update(w, fidelity)
+        out = self._observe(info.reached)
+        out.set(("agents", "reward"), reward.unsqueeze(-1))
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is not None:
+            self.world.seed = int(seed)
+
+
+def shaped_reward(
+    cfg: RewardConfig, reached: torch.Tensor, moved: torch.Tensor, collision: torch.Tensor
+) -> torch.Tensor:
+    """EPOM-like per-robot reward [B, N] (README: reward shaping)."""
+    return (
+        cfg.goal * reached.float()
+        + cfg.step
+        + cfg.no_move * (~moved).float()
+        + cfg.collision * collision.float()
+    )
+
+
+def make_env(
+    size: int = 40,
+    robots: int = 4,
+    dynamic_obstacles: int = 8,
+    batch_size: int = 4,
+    seed: int = 0,
+    device: str | torch.device = "cpu",
+    goal_provider: GoalProvider | None = None,
+    **more,
+) -> ExplorationEnv:
+    """The exploration env of B=`batch_size` worlds; `more` are further `EnvConfig` fields."""
+    cfg = EnvConfig(size=size, robots=robots, dynamic_obstacles=dynamic_obstacles, **more)
+    return ExplorationEnv(cfg, batch_size, seed=seed, device=device, goal_provider=goal_provider)

@@ -1,0 +1,132 @@
+"""Static maps and start positions (SPEC section 1). NumPy, one world at a time: reset only."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from vorl_trl.env.config import ConfigError, EnvConfig
+from vorl_trl.env.rng import world_rng
+
+_FOUR = ndimage.generate_binary_structure(2, 1)
+_MOVINGAI_FREE = set(".GS")
+
+
+def fill_components(obstacle: np.ndarray) -> np.ndarray:
+    """Make every free cell outside the largest 4-connected free component an obstacle. [H, W] bool."""
+    labels, n = ndimage.label(~obstacle, structure=_FOUR)
+    if n <= 1:
+        return obstacle.copy()
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    return labels != int(sizes.argmax())
+
+
+def random_map(rng: np.random.Generator, H: int, W: int, p_occ: float) -> np.ndarray:
+    """Bernoulli(p_occ) obstacles, then component filling. [H, W] bool (True = obstacle)."""
+    return fill_components(rng.random((H, W)) < p_occ)
+
+
+def factory_layout(H: int, W: int) -> np.ndarray:
+    """A warehouse: rows of 2-cell-deep shelves in blocks of 6, with 2-cell aisles and a cross aisle."""
+    obstacle = np.zeros((H, W), dtype=bool)
+    cross = W // 2
+    for r in range(2, H - 2, 4):  # shelf rows r, r+1; aisle rows r+2, r+3
+        for c0 in range(2, W - 2, 8):  # shelf blocks of 6, gaps of 2
+            c1 = min(c0 + 6, W - 2)
+            obstacle[r : min(r + 2, H - 2), c0:c1] = True
+        obstacle[r : r + 2, max(cross - 1, 0) : cross + 1] = False
+    return fill_components(obstacle)
+
+
+def empty_layout(H: int, W: int) -> np.ndarray:
+    return np.zeros((H, W), dtype=bool)
+
+
+LAYOUTS = {"factory": factory_layout, "empty": empty_layout}
+
+
+def load_movingai(path: str | Path) -> np.ndarray:
+    """Read a MovingAI `.map` file (type/height/width/map header). [H, W] bool, True = obstacle."""
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as err:
+        raise ConfigError(f"cannot read map file {path}: {err.strerror}") from None
+    header: dict[str, str] = {}
+    i = 0
+    while i < len(lines) and lines[i].strip().lower() != "map":
+        parts = lines[i].split()
+        if len(parts) == 2:
+            header[parts[0].lower()] = parts[1]
+        i += 1
+    try:
+        H, W = int(header["height"]), int(header["width"])
+    except (KeyError, ValueError):
+        raise ConfigError(f"malformed map file {path}: needs 'height N', 'width N' and 'map' lines") from None
+    rows = [ln.rstrip("\n\r") for ln in lines[i + 1 : i + 1 + H]]
+    if i >= len(lines) or len(rows) != H or any(len(r) < W for r in rows):
+        raise ConfigError(f"malformed map file {path}: expected {H} rows of {W} cells after 'map'")
+    grid = np.array([[ch not in _MOVINGAI_FREE for ch in r[:W]] for r in rows], dtype=bool)
+    if grid.all():
+        raise ConfigError(f"map file {path} has no free cell")
+    return fill_components(grid)
+
+
+def fixed_map(cfg: EnvConfig) -> np.ndarray | None:
+    """The map shared by every world when `cfg.map` names a layout or a file, else None."""
+    if cfg.map is None:
+        return None
+    if cfg.map in LAYOUTS:
+        return fill_components(LAYOUTS[cfg.map](cfg.H, cfg.W))
+    return load_movingai(cfg.map)
+
+
+def _cluster_cells(rng: np.random.Generator, free: np.ndarray, n: int) -> np.ndarray:
+    """n distinct free cells from the smallest square patch around a random free cell holding n."""
+    cells = np.argwhere(free)
+    centre = cells[rng.integers(len(cells))]
+    for r in range(max(free.shape) + 1):
+        lo = np.maximum(centre - r, 0)
+        hi = centre + r + 1
+        patch = np.argwhere(free[lo[0] : hi[0], lo[1] : hi[1]]) + lo
+        if len(patch) >= n:
+            return patch[rng.choice(len(patch), n, replace=False)]
+    raise AssertionError("unreachable: the whole map holds n free cells")
+
+
+def generate_world(
+    cfg: EnvConfig, seed: int, world: int, episode: int, base: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """World `world` of episode `episode`: a function of (seed, world, episode) alone.
+
+    Returns numpy arrays: static [H, W] bool, robots [N, 2], dynamic [D, 2], heading [D] (0..3).
+    """
+    rng = world_rng(seed, world, episode)
+    N, D = cfg.robots, cfg.dynamic_obstacles
+    for _attempt in range(100 if base is None else 1):
+        if base is not None:
+            static = base
+        else:
+            p = cfg.p_occ if cfg.p_occ_max is None else rng.uniform(cfg.p_occ, cfg.p_occ_max)
+            static = random_map(rng, cfg.H, cfg.W, p)
+        if (~static).sum() >= N + D:
+            break
+    free = ~static
+    if free.sum() < N + D:
+        raise ConfigError(
+            f"world {world}: {N} robots + {D} dynamic obstacles do not fit its {int(free.sum())} free cells"
+        )
+    if cfg.start == "cluster":
+        robots = _cluster_cells(rng, free, N)
+    else:
+        cells = np.argwhere(free)
+        robots = cells[rng.choice(len(cells), N, replace=False)]
+    rest = free.copy()
+    rest[robots[:, 0], robots[:, 1]] = False
+    cells = np.argwhere(rest)
+    dynamic = cells[rng.choice(len(cells), D, replace=False)] if D else np.zeros((0, 2), np.int64)
+    heading = rng.integers(0, 4, size=D)
+    return {"static": static, "robots": robots, "dynamic": dynamic, "heading": heading}
