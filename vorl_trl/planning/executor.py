@@ -1,0 +1,70 @@
+"""The executor interface: (world, goals) -> actions, plus a registry of executors by name.
+
+An executor sees the world object but a learned one reads only the local observation and its
+goal (SPEC section 4). Executors register under the name used by the Hydra `executor` group:
+`conf/executor/<name>.yaml` <-> `EXECUTORS["<name>"]` <-> class `<Name>Executor`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+
+from vorl_trl.env.world import World
+
+# Branch codes of the episode record (SPEC section 7).
+REACTIVE, PLANNER, RECOVERY = 0, 1, 2
+
+
+@dataclass
+class ExecOutput:
+    """One step's decision for every robot."""
+
+    actions: torch.Tensor  # [B, N] long, 0..4
+    branch: torch.Tensor  # [B, N] int8: REACTIVE, PLANNER or RECOVERY
+    fidelity: torch.Tensor | None = None  # [B, N] float p_{i,t}, None when the executor has none
+
+
+class Executor:
+    """Base class: `reset` when worlds (re)start, `act` once per step before `World.step`."""
+
+    name: ClassVar[str] = ""
+
+    def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
+        """Clear per-robot state of the worlds where mask [B] is True (all when None)."""
+
+    def act(self, world: World) -> ExecOutput:
+        raise NotImplementedError
+
+    def observe(self, world: World, out: ExecOutput, info) -> None:
+        """Called after `World.step` with the step's `StepInfo` (for history-based executors)."""
+
+
+EXECUTORS: dict[str, type[Executor]] = {}
+
+
+def register_executor(cls: type[Executor]) -> type[Executor]:
+    """Class decorator: EXECUTORS[cls.name] = cls."""
+    if not cls.name:
+        raise ValueError(f"{cls.__name__} needs a class attribute `name`")
+    EXECUTORS[cls.name] = cls
+    return cls
+
+
+@register_executor
+class RandomExecutor(Executor):
+    """Uniform over the feasible actions S_{i,t}; randomness from its own generator."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0, device: str | torch.device = "cpu"):
+        self.generator = torch.Generator(device=device).manual_seed(seed)
+
+    def act(self, world: World) -> ExecOutput:
+        mask = world.action_mask()
+        u = torch.rand(mask.shape, generator=self.generator, device=mask.device)
+        actions = torch.where(mask, u, -1.0).argmax(-1)
+        branch = torch.full_like(actions, REACTIVE, dtype=torch.int8)
+        return ExecOutput(actions, branch)
