@@ -21,11 +21,18 @@ def random_feasible(mask: torch.Tensor, generator: torch.Generator) -> torch.Ten
     return torch.where(mask, u, -1.0).argmax(-1)
 
 
-def bench_env(size: int, robots: int, dynamic: int, batch: int, seconds: float, device: str,
-              seed: int = 0) -> dict:
+def bench_env(
+    size: int, robots: int, dynamic: int, batch: int, seconds: float, device: str, seed: int = 0
+) -> dict:
     """Step the TorchRL env (auto-resetting finished worlds) for `seconds`; returns throughput."""
-    env = make_env(size=size, robots=robots, dynamic_obstacles=dynamic, batch_size=batch,
-                   seed=seed, device=device)
+    env = make_env(
+        size=size,
+        robots=robots,
+        dynamic_obstacles=dynamic,
+        batch_size=batch,
+        seed=seed,
+        device=device,
+    )
     gen = torch.Generator(device=env.device).manual_seed(seed)
     td = env.reset()
 

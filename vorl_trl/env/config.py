@@ -67,11 +67,15 @@ class EnvConfig:
 
     @property
     def t_max(self) -> int:
+        return self.t_max_for(self.H, self.W)
+
+    def t_max_for(self, H: int, W: int) -> int:
+        """T_max of an H x W map: `max_steps` when set, else the SPEC's rule."""
         if self.max_steps is not None:
             return self.max_steps
-        if self.H == self.W and self.H in _T_MAX:
-            return _T_MAX[self.H]
-        return 8 * max(self.H, self.W)
+        if H == W and H in _T_MAX:
+            return _T_MAX[H]
+        return 8 * max(H, W)
 
     def validate(self) -> EnvConfig:
         """Raise ConfigError on the first invalid field; returns self for chaining."""

@@ -25,7 +25,9 @@ def in_bounds(pos: torch.Tensor, H: int, W: int) -> torch.Tensor:
     return (pos[..., 0] >= 0) & (pos[..., 0] < H) & (pos[..., 1] >= 0) & (pos[..., 1] < W)
 
 
-def gather_cells(grid: torch.Tensor, pos: torch.Tensor, fill: int | float | bool = 0) -> torch.Tensor:
+def gather_cells(
+    grid: torch.Tensor, pos: torch.Tensor, fill: int | float | bool = 0
+) -> torch.Tensor:
     """grid [B, H, W] at pos [B, K, 2] -> [B, K]; `fill` where pos is off the grid."""
     B, H, W = grid.shape
     ok = in_bounds(pos, H, W)
@@ -162,7 +164,9 @@ def resolve_robot_moves(
     for _ in range(max_iters or N + 1):
         same = (tgt.unsqueeze(2) == tgt.unsqueeze(1)) & ~eye  # [B, i, j]: one target cell
         # swap: i goes to j's cell while j goes to i's cell
-        swap = (tgt.unsqueeze(2) == cur.unsqueeze(1)) & (cur.unsqueeze(2) == tgt.unsqueeze(1)) & ~eye
+        swap = (
+            (tgt.unsqueeze(2) == cur.unsqueeze(1)) & (cur.unsqueeze(2) == tgt.unsqueeze(1)) & ~eye
+        )
         revert = (same | swap).any(2) & (tgt != cur)
         if not bool(revert.any()):
             break
@@ -171,7 +175,9 @@ def resolve_robot_moves(
     return final, wants & (tgt == cur)
 
 
-def window_cells(pos: torch.Tensor, radius: int, H: int, W: int) -> tuple[torch.Tensor, torch.Tensor]:
+def window_cells(
+    pos: torch.Tensor, radius: int, H: int, W: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Flat indices of the Chebyshev-`radius` windows around pos [B, N, 2].
 
     Returns (idx [B, N*K] long, clamped onto the grid; inside [B, N*K] bool, False where the

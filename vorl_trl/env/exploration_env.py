@@ -33,11 +33,14 @@ class ExplorationEnv(EnvBase):
         device: str | torch.device = "cpu",
         goal_provider: GoalProvider | None = None,
         world_offset: int = 0,
+        static_map=None,
     ):
         dev = resolve_device(device)
         super().__init__(device=dev, batch_size=torch.Size([batch_size]))
         self.cfg = cfg
-        self.world = World(cfg, batch_size, seed=seed, device=dev, world_offset=world_offset)
+        self.world = World(
+            cfg, batch_size, seed=seed, device=dev, world_offset=world_offset, static_map=static_map
+        )
         self.goal_provider = goal_provider or NearestFrontierGoals(cfg.reassign_every)
         self._make_specs()
 
@@ -45,7 +48,9 @@ class ExplorationEnv(EnvBase):
         B, N = self.world.B, self.world.N
         side = 2 * self.cfg.R_obs + 1
         agents = Composite(
-            observation=Bounded(0.0, 1.0, shape=(B, N, len(CHANNELS), side, side), dtype=torch.float32),
+            observation=Bounded(
+                0.0, 1.0, shape=(B, N, len(CHANNELS), side, side), dtype=torch.float32
+            ),
             goal_vec=Bounded(-1.0, 1.0, shape=(B, N, 2), dtype=torch.float32),
             action_mask=Binary(n=5, shape=(B, N, 5), dtype=torch.bool),
             goal=Unbounded(shape=(B, N, 2), dtype=torch.int64),
@@ -60,7 +65,9 @@ class ExplorationEnv(EnvBase):
             agents=Composite(reward=Unbounded(shape=(B, N, 1)), shape=(B, N)), shape=(B,)
         )
         flag = Categorical(2, shape=(B, 1), dtype=torch.bool)
-        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(B,))
+        self.done_spec = Composite(
+            done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(B,)
+        )
 
     # ------------------------------------------------------------------
     def _observe(self, reached: torch.Tensor) -> TensorDict:
@@ -139,8 +146,17 @@ def make_env(
     seed: int = 0,
     device: str | torch.device = "cpu",
     goal_provider: GoalProvider | None = None,
+    static_map=None,
     **more,
 ) -> ExplorationEnv:
-    """The exploration env of B=`batch_size` worlds; `more` are further `EnvConfig` fields."""
+    """The exploration env of B=`batch_size` worlds; `more` are further `EnvConfig` fields,
+    `static_map` an optional [H, W] bool array (True = obstacle) shared by every world."""
     cfg = EnvConfig(size=size, robots=robots, dynamic_obstacles=dynamic_obstacles, **more)
-    return ExplorationEnv(cfg, batch_size, seed=seed, device=device, goal_provider=goal_provider)
+    return ExplorationEnv(
+        cfg,
+        batch_size,
+        seed=seed,
+        device=device,
+        goal_provider=goal_provider,
+        static_map=static_map,
+    )

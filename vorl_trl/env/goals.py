@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 
 from vorl_trl.env.dynamics import gather_cells, window_cells
+from vorl_trl.env.kernels import nearest_frontier_kernel
 from vorl_trl.env.world import World
 
 NO_GOAL = -1
@@ -55,10 +56,17 @@ class NearestFrontierGoals(GoalProvider):
 
     Frontiers usually lie just past the sensed window, so a window of radius R_s + 1 is searched
     first (any frontier within Manhattan r lies in it); robots without one there fall back to a
-    search over the whole map.
+    search over the whole map. With the numba world backend a kernel scans rings of growing
+    distance instead (same result).
     """
 
     def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
+        if world.backend == "numba":
+            goals = world.goals.clone()
+            nearest_frontier_kernel(
+                world.frontier.numpy(), world.robot_pos.numpy(), need.numpy(), goals.numpy()
+            )
+            return goals
         B, N, H, W = world.B, world.N, world.H, world.W
         r = world.cfg.sense_radius + 1
         idx, inside = window_cells(world.robot_pos, r, H, W)  # [B, N*K]

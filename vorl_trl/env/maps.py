@@ -65,7 +65,9 @@ def load_movingai(path: str | Path) -> np.ndarray:
     try:
         H, W = int(header["height"]), int(header["width"])
     except (KeyError, ValueError):
-        raise ConfigError(f"malformed map file {path}: needs 'height N', 'width N' and 'map' lines") from None
+        raise ConfigError(
+            f"malformed map file {path}: needs 'height N', 'width N' and 'map' lines"
+        ) from None
     rows = [ln.rstrip("\n\r") for ln in lines[i + 1 : i + 1 + H]]
     if i >= len(lines) or len(rows) != H or any(len(r) < W for r in rows):
         raise ConfigError(f"malformed map file {path}: expected {H} rows of {W} cells after 'map'")

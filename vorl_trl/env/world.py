@@ -8,7 +8,8 @@ import numpy as np
 import torch
 
 from vorl_trl.env import dynamics as dyn
-from vorl_trl.env.config import EnvConfig, resolve_device
+from vorl_trl.env.config import ConfigError, EnvConfig, resolve_device
+from vorl_trl.env.kernels import action_mask_kernel, step_kernel
 from vorl_trl.env.maps import fixed_map, generate_world
 
 
@@ -40,16 +41,26 @@ class World:
         seed: int = 0,
         device: str | torch.device = "cpu",
         world_offset: int = 0,
+        backend: str = "auto",
+        static_map: np.ndarray | None = None,
     ):
         self.cfg = cfg.validate()
         self.device = resolve_device(device)
         self.B, self.N, self.D = int(batch_size), cfg.robots, cfg.dynamic_obstacles
         self.H, self.W = cfg.H, cfg.W
-        self.T = cfg.t_max
         self.seed = int(seed)
-        self._base = fixed_map(cfg)
+        if backend not in ("auto", "torch", "numba"):
+            raise ConfigError(f"unknown world backend {backend!r}: use auto, torch or numba")
+        if backend == "numba" and self.device.type != "cpu":
+            raise ConfigError("the numba backend runs on the CPU only")
+        # numba on the CPU (kernels.py), the tensor functions elsewhere: identical results.
+        self.backend = "numba" if backend == "auto" and self.device.type == "cpu" else backend
+        if self.backend == "auto":
+            self.backend = "torch"
+        self._base = fixed_map(cfg) if static_map is None else _check_map(static_map)
         if self._base is not None:
             self.H, self.W = self._base.shape
+        self.T = cfg.t_max_for(self.H, self.W)
         self.world_id = torch.arange(self.B, device=self.device) + world_offset  # [B]
         self.episode = torch.full((self.B,), -1, dtype=torch.long, device=self.device)  # [B]
         B, N, D, H, W, dev = self.B, self.N, self.D, self.H, self.W, self.device
@@ -68,6 +79,9 @@ class World:
         self.blocked = torch.zeros(B, dtype=torch.long, device=dev)
         self.coverage = torch.zeros(B, self.T + 1, dtype=torch.float32, device=dev)
         self.frontier = torch.zeros(B, H, W, dtype=torch.bool, device=dev)
+        self.frontier_count = torch.zeros(B, dtype=torch.long, device=dev)
+        self.known_count = torch.zeros(B, dtype=torch.long, device=dev)
+        self._mask: torch.Tensor | None = None  # cached action mask of the current state
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -80,16 +94,19 @@ class World:
         self.episode[idx] += 1
         worlds = self.world_id[idx].tolist()
         episodes = self.episode[idx].tolist()
-        gen = [generate_world(self.cfg, self.seed, w, e, self._base) for w, e in zip(worlds, episodes)]
+        gen = [
+            generate_world(self.cfg, self.seed, w, e, self._base) for w, e in zip(worlds, episodes, strict=True)
+        ]
         dev = self.device
 
         def stack(key: str, dtype: torch.dtype) -> torch.Tensor:
             return torch.as_tensor(np.stack([g[key] for g in gen]), dtype=dtype, device=dev)
 
         self.static[idx] = stack("static", torch.bool)
-        self.robot_pos[idx] = stack("robots", torch.long).view(-1, self.N, 2)
-        self.dyn_pos[idx] = stack("dynamic", torch.long).view(-1, self.D, 2)
-        self.dyn_heading[idx] = stack("heading", torch.long).view(-1, self.D)
+        n = len(gen)
+        self.robot_pos[idx] = stack("robots", torch.long).view(n, self.N, 2)
+        self.dyn_pos[idx] = stack("dynamic", torch.long).view(n, self.D, 2)
+        self.dyn_heading[idx] = stack("heading", torch.long).view(n, self.D)
         self.dyn_phase[idx] = 0.0
         self.goals[idx] = -1
         self.t[idx] = 0
@@ -100,12 +117,62 @@ class World:
         self.coverage[idx] = 0.0
         self.visited[idx] = False
         self.known[idx] = 0
-        # Sense the start, then mark the start cells visited.
-        dyn.sense(self.known, self.static, self.dyn_pos, self.robot_pos, self.cfg.sense_radius, mask)
+        self._mask = None
+        self._start(mask)
+
+    def place(
+        self,
+        robot_pos: torch.Tensor,
+        dyn_pos: torch.Tensor | None = None,
+        dyn_heading: torch.Tensor | None = None,
+        static: torch.Tensor | None = None,
+    ) -> None:
+        """Start every world from a hand-made state (tests, scripted scenes): positions
+        [B, N, 2] / [B, D, 2], headings [B, D], static [B, H, W]; the episode restarts at t = 0."""
+        dev = self.device
+        if static is not None:
+            self.static = (
+                torch.as_tensor(static, dtype=torch.bool, device=dev)
+                .expand_as(self.static)
+                .contiguous()
+            )
+        self.robot_pos = (
+            torch.as_tensor(robot_pos, dtype=torch.long, device=dev)
+            .expand_as(self.robot_pos)
+            .contiguous()
+        )
+        if dyn_pos is not None:
+            self.dyn_pos = (
+                torch.as_tensor(dyn_pos, dtype=torch.long, device=dev)
+                .expand_as(self.dyn_pos)
+                .contiguous()
+            )
+        if dyn_heading is not None:
+            self.dyn_heading = (
+                torch.as_tensor(dyn_heading, dtype=torch.long, device=dev)
+                .expand_as(self.dyn_heading)
+                .contiguous()
+            )
+        everything = torch.ones(self.B, dtype=torch.bool, device=dev)
+        for name in ("t", "collisions", "blocked"):
+            getattr(self, name).zero_()
+        for name in ("done", "success", "visited"):
+            getattr(self, name).fill_(False)
+        self.dyn_phase.zero_()
+        self.coverage.zero_()
+        self.known.zero_()
+        self.goals.fill_(-1)
+        self._start(everything)
+
+    def _start(self, mask: torch.Tensor) -> None:
+        """Sense the start of the worlds in mask [B], mark the start cells visited."""
+        dyn.sense(
+            self.known, self.static, self.dyn_pos, self.robot_pos, self.cfg.sense_radius, mask
+        )
         self._mark_visited(mask)
-        self.frontier = dyn.frontiers(self.known)
+        self.refresh()
         self.coverage[:, 0] = torch.where(mask, self.known_fraction(), self.coverage[:, 0])
-        finished = mask & ~self.frontier.flatten(1).any(1)
+        finished = mask & (self.frontier_count == 0)
         self.success |= finished
         self.done |= finished
 
@@ -120,11 +187,27 @@ class World:
 
     def known_fraction(self) -> torch.Tensor:
         """[B] known cells / cells of the map."""
-        return (self.known != dyn.UNKNOWN).flatten(1).float().mean(1)
+        return self.known_count.float() / (self.H * self.W)
 
     def action_mask(self) -> torch.Tensor:
-        """S_{i,t}: [B, N, 5] bool."""
-        return dyn.action_mask(self.known, self.robot_pos)
+        """S_{i,t}: [B, N, 5] bool (cached until the state changes; do not modify)."""
+        if self._mask is None:
+            if self.backend == "numba":
+                self._mask = torch.empty(self.B, self.N, 5, dtype=torch.bool)
+                action_mask_kernel(self.known.numpy(), self.robot_pos.numpy(), self._mask.numpy())
+            else:
+                self._mask = dyn.action_mask(self.known, self.robot_pos)
+        return self._mask
+
+    def refresh(self) -> None:
+        """Recompute frontiers, counts and caches after editing state tensors by hand."""
+        self._update_counts()
+        self._mask = None
+
+    def _update_counts(self) -> None:
+        self.frontier = dyn.frontiers(self.known)
+        self.frontier_count = self.frontier.flatten(1).sum(1)
+        self.known_count = (self.known != dyn.UNKNOWN).flatten(1).sum(1)
 
     def _mark_visited(self, mask: torch.Tensor) -> None:
         cells = dyn.flat_index(self.robot_pos, self.W).unsqueeze(-1)  # [B, N, 1]
@@ -133,7 +216,69 @@ class World:
 
     # ------------------------------------------------------------------ step
     def step(self, actions: torch.Tensor) -> StepInfo:
-        """Advance every unfinished world by one step. actions [B, N] long in 0..4."""
+        """Advance every unfinished world by one step. actions [B, N] long in 0..4; an
+        infeasible action (off the grid or into a cell the map marks occupied) is a stay."""
+        actions = actions.to(self.device)
+        info = self._step_numba(actions) if self.backend == "numba" else self._step_torch(actions)
+        self._mask = None
+        return info
+
+    def _step_numba(self, actions: torch.Tensor) -> StepInfo:
+        B, N = self.B, self.N
+        out = {
+            k: torch.zeros(B, N, dtype=torch.bool)
+            for k in ("moved", "collision", "blocked", "reached")
+        }
+        executed = torch.zeros(B, N, dtype=torch.long)
+        new_cells = torch.zeros(B, N, dtype=torch.long)
+        newly_done = torch.zeros(B, dtype=torch.bool)
+        c = self.cfg
+        step_kernel(
+            self.static.numpy(),
+            self.known.numpy(),
+            self.frontier.numpy(),
+            self.frontier_count.numpy(),
+            self.known_count.numpy(),
+            self.robot_pos.numpy(),
+            self.dyn_pos.numpy(),
+            self.dyn_heading.numpy(),
+            self.dyn_phase.numpy(),
+            self.t.numpy(),
+            self.episode.numpy(),
+            self.world_id.numpy(),
+            self.done.numpy(),
+            self.success.numpy(),
+            self.visited.numpy(),
+            self.coverage.numpy(),
+            self.collisions.numpy(),
+            self.blocked.numpy(),
+            actions.long().contiguous().numpy(),
+            self.seed,
+            c.speed,
+            c.turn_prob,
+            c.pattern == "patrol",
+            c.sense_radius,
+            self.T,
+            executed.numpy(),
+            out["moved"].numpy(),
+            out["collision"].numpy(),
+            out["blocked"].numpy(),
+            out["reached"].numpy(),
+            new_cells.numpy(),
+            newly_done.numpy(),
+            self.goals.contiguous().numpy(),
+        )
+        return StepInfo(
+            executed,
+            out["moved"],
+            out["collision"],
+            out["blocked"],
+            out["reached"],
+            new_cells,
+            newly_done,
+        )
+
+        H, W = self.H, self.W
         B, N, H, W = self.B, self.N, self.H, self.W
         active = ~self.done  # [B]
         mask = self.action_mask()
@@ -144,8 +289,15 @@ class World:
 
         # Obstacles move on positions at t; a robot entering the cell an obstacle enters collides.
         self.dyn_pos, self.dyn_heading, self.dyn_phase = dyn.step_dynamic_obstacles(
-            self.static, self.dyn_pos, self.dyn_heading, self.dyn_phase, self.robot_pos, active,
-            (self.seed, self.world_id, self.episode, self.t), self.cfg.speed, self.cfg.turn_prob,
+            self.static,
+            self.dyn_pos,
+            self.dyn_heading,
+            self.dyn_phase,
+            self.robot_pos,
+            active,
+            (self.seed, self.world_id, self.episode, self.t),
+            self.cfg.speed,
+            self.cfg.turn_prob,
             self.cfg.pattern == "patrol",
         )
         wants = actions != 0
@@ -160,7 +312,7 @@ class World:
         _, new_cells = dyn.sense(
             self.known, self.static, self.dyn_pos, new_pos, self.cfg.sense_radius, active
         )
-        self.frontier = dyn.frontiers(self.known)
+        self._update_counts()
 
         # Episode bookkeeping and metrics (SPEC section 2).
         self.t = self.t + active.long()
@@ -168,7 +320,7 @@ class World:
         self.blocked += blocked.sum(1)
         cov_t = self.t.clamp_max(self.T).unsqueeze(1)
         self.coverage.scatter_(1, cov_t, self.known_fraction().unsqueeze(1))
-        explored = ~self.frontier.flatten(1).any(1)
+        explored = self.frontier_count == 0
         newly_done = active & (explored | (self.t >= self.T))
         self.success |= active & explored
         self.done |= newly_done
@@ -193,6 +345,18 @@ class World:
             "coverage": self.known_fraction(),
             "steps": self.t.clone(),
         }
+
+
+def _check_map(grid: np.ndarray) -> np.ndarray:
+    """A user-given static map: [H, W] bool (True = obstacle), component-filled."""
+    from vorl_trl.env.maps import fill_components
+
+    grid = np.asarray(grid)
+    if grid.ndim != 2 or min(grid.shape) < 2:
+        raise ConfigError(f"static_map must be a 2-D array of at least 2x2, got shape {grid.shape}")
+    if grid.all():
+        raise ConfigError("static_map has no free cell")
+    return fill_components(grid.astype(bool))
 
 
 def _occupancy(pos: torch.Tensor, H: int, W: int) -> torch.Tensor:

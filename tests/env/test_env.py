@@ -1,0 +1,93 @@
+"""The TorchRL environment: specs, partial reset, observation, goal flow."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+from vorl_trl.env import EnvConfig, ExplorationEnv, GoalProvider, make_env
+from vorl_trl.env.observation import local_observation
+
+
+def test_env__check_env_specs():
+    check_env_specs(make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2))
+
+
+def test_env__keys_and_shapes():
+    env = make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2)
+    td = env.rollout(5)
+    assert td.batch_size == (2, 5)
+    assert td["agents", "observation"].shape == (2, 5, 3, 5, 7, 7)
+    assert td["next", "agents", "reward"].shape == (2, 5, 3, 1)
+    assert td["next", "done"].shape == (2, 5, 1)
+    assert td["agents", "action_mask"][..., 0].all()
+
+
+def test_env__partial_reset_only_touches_masked_worlds():
+    env = make_env(size=12, robots=2, dynamic_obstacles=2, batch_size=3, seed=4)
+    td = env.reset()
+    td["agents", "action"] = torch.zeros(3, 2, dtype=torch.long)
+    env.step(td)
+    static = env.world.static.clone()
+    out = env.reset(
+        TensorDict({"_reset": torch.tensor([[False], [True], [False]])}, batch_size=[3])
+    )
+    assert env.world.t.tolist() == [1, 0, 1]
+    assert torch.equal(env.world.static[0], static[0]) and torch.equal(
+        env.world.static[2], static[2]
+    )
+    assert not out["done"].any()
+
+
+def test_env__observation_matches_world():
+    env = make_env(size=12, robots=3, dynamic_obstacles=4, batch_size=2)
+    td = env.reset()
+    w = env.world
+    window, goal_vec = local_observation(
+        w.known, w.dyn_pos, w.robot_pos, w.goals, 3, backend="torch"
+    )
+    assert torch.equal(td["agents", "observation"], window)
+    assert torch.equal(td["agents", "goal_vec"], goal_vec)
+    # the centre of the robots channel is the robot itself: always empty
+    assert not td["agents", "observation"][:, :, 2, 3, 3].any()
+
+
+def test_env__goal_channel_projects_far_goals_onto_the_border():
+    cfg = EnvConfig(size=20, robots=1, dynamic_obstacles=0, map="empty")
+    env = ExplorationEnv(cfg, 1)
+    w = env.world
+    w.place(robot_pos=[[[10, 10]]])
+    w.goals[:] = torch.tensor([[[0, 11]]])  # 10 rows up, 1 column right
+    window, goal_vec = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 3)
+    assert window[0, 0, 4].nonzero().tolist() == [[0, 4]]
+    assert goal_vec[0, 0].tolist() == pytest.approx([-0.5, 0.05])
+
+
+class RecordingGoals(GoalProvider):
+    """Remembers the fidelity it was given; sends every robot to its own cell."""
+
+    def assign(self, world, need, fidelity):
+        self.fidelity = fidelity.clone()
+        return world.robot_pos.clone()
+
+
+def test_env__fidelity_flows_to_the_goal_provider():
+    provider = RecordingGoals(reassign_every=1)
+    env = make_env(size=12, robots=2, dynamic_obstacles=0, batch_size=2, goal_provider=provider)
+    td = env.reset()
+    td["agents", "action"] = torch.zeros(2, 2, dtype=torch.long)
+    td["agents", "fidelity"] = torch.tensor([[0.1, 0.2], [0.3, 0.4]])
+    out = env.step(td)
+    assert torch.allclose(provider.fidelity, td["agents", "fidelity"])
+    # standing on one's goal is rewarded
+    assert out["next", "agents", "reached"].all()
+    assert (out["next", "agents", "reward"] > 0.9).all()
+
+
+def test_env__rollout_with_autoreset_keeps_running():
+    env = make_env(size=8, robots=2, dynamic_obstacles=1, batch_size=2, max_steps=5)
+    td = env.rollout(12, break_when_any_done=False)
+    assert td["next", "done"].any()
+    assert (env.world.episode >= 1).all()

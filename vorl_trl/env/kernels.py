@@ -1,0 +1,386 @@
+"""Numba kernels of the world step and the local observation: the fast CPU backend.
+
+They compute exactly what the tensor functions of `dynamics.py` and `observation.py` compute
+(the tests check equality step by step), one world per parallel iteration, updating the state
+arrays in place. The tensor path stays the reference and the device-agnostic (CUDA) backend.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_M32 = np.uint64(0xFFFFFFFF)
+# 0 stay, 1 up, 2 down, 3 left, 4 right; headings are actions 1..4 minus one.
+_DR = np.array([0, -1, 1, 0, 0], dtype=np.int64)
+_DC = np.array([0, 0, 0, -1, 1], dtype=np.int64)
+
+
+@numba.njit(cache=True, inline="always")
+def _fmix32(h):
+    h = h & _M32
+    h = h ^ (h >> np.uint64(16))
+    h = (h * np.uint64(0x85EBCA6B)) & _M32
+    h = h ^ (h >> np.uint64(13))
+    h = (h * np.uint64(0xC2B2AE35)) & _M32
+    return h ^ (h >> np.uint64(16))
+
+
+@numba.njit(cache=True)
+def _mix(h, k):
+    k = np.uint64(k)
+    return _fmix32((h * np.uint64(0x01000193)) ^ (k & _M32) ^ ((k >> np.uint64(32)) & _M32))
+
+
+@numba.njit(cache=True)
+def keyed_uniform6(k0, k1, k2, k3, k4, k5):
+    """Same value as rng.keyed_uniform(k0, ..., k5) for non-negative keys."""
+    h = _fmix32(np.uint64(k0) + np.uint64(0x9E3779B9))
+    h = _mix(h, k1)
+    h = _mix(h, k2)
+    h = _mix(h, k3)
+    h = _mix(h, k4)
+    h = _mix(h, k5)
+    return np.float32(h >> np.uint64(8)) / np.float32(16777216.0)
+
+
+@numba.njit(cache=True)
+def _is_frontier(known, b, r, c, H, W):
+    if known[b, r, c] != 1:
+        return False
+    if r > 0 and known[b, r - 1, c] == 0:
+        return True
+    if r < H - 1 and known[b, r + 1, c] == 0:
+        return True
+    if c > 0 and known[b, r, c - 1] == 0:
+        return True
+    return c < W - 1 and known[b, r, c + 1] == 0
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def step_kernel(
+    static,
+    known,
+    frontier,
+    frontier_count,
+    known_count,
+    robot_pos,
+    dyn_pos,
+    heading,
+    phase,
+    t,
+    episode,
+    world_id,
+    done,
+    success,
+    visited,
+    coverage,
+    collisions,
+    blocked_total,
+    actions,
+    seed,
+    speed,
+    turn_prob,
+    patrol,
+    radius,
+    T,
+    out_action,
+    out_moved,
+    out_collision,
+    out_blocked,
+    out_reached,
+    out_new,
+    out_newly_done,
+    goals,
+):
+    """One step of every unfinished world, in place. Shapes as in `World`; out_* are [B, N]
+    (out_newly_done [B])."""
+    B, H, W = static.shape
+    N = robot_pos.shape[1]
+    D = dyn_pos.shape[1]
+    moving_threshold = np.float32(1.0 - 1e-6)
+    for b in numba.prange(B):
+        out_newly_done[b] = False
+        for i in range(N):
+            out_action[b, i] = 0
+            out_moved[b, i] = False
+            out_collision[b, i] = False
+            out_blocked[b, i] = False
+            out_reached[b, i] = False
+            out_new[b, i] = 0
+        if done[b]:
+            continue
+        occ = np.zeros(H * W, dtype=np.int8)  # 1 dynamic obstacle, 2 robot (positions at t)
+        for j in range(D):
+            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] = 1
+        for i in range(N):
+            occ[robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] = 2
+
+        # Robot intentions through the feasibility filter (shared map at t).
+        act = np.zeros(N, dtype=np.int64)
+        for i in range(N):
+            a = actions[b, i]
+            if a < 0 or a > 4:
+                a = 0 if a < 0 else 4
+            r = robot_pos[b, i, 0] + _DR[a]
+            c = robot_pos[b, i, 1] + _DC[a]
+            if r < 0 or r >= H or c < 0 or c >= W or known[b, r, c] == 2:
+                a = 0
+            act[i] = a
+
+        # Dynamic obstacles.
+        go = np.zeros(D, dtype=np.bool_)
+        new_heading = np.zeros(D, dtype=np.int64)
+        tgt = np.zeros(D, dtype=np.int64)
+        for j in range(D):
+            ph = np.float32(phase[b, j] + np.float32(speed))
+            moving = ph >= moving_threshold
+            if moving:
+                ph = np.float32(ph - np.float32(1.0))
+            phase[b, j] = ph
+            h0 = heading[b, j]
+            feas = np.zeros(4, dtype=np.bool_)
+            n_feas = 0
+            for h in range(4):
+                r = dyn_pos[b, j, 0] + _DR[h + 1]
+                c = dyn_pos[b, j, 1] + _DC[h + 1]
+                if 0 <= r < H and 0 <= c < W and not static[b, r, c] and occ[r * W + c] == 0:
+                    feas[h] = True
+                    n_feas += 1
+            if patrol:
+                if feas[h0]:
+                    nh, g = h0, True
+                else:
+                    nh, g = h0 ^ 1, feas[h0 ^ 1]
+            else:
+                u_turn = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 0)
+                u_head = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 1)
+                u_pick = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 2)
+                want = h0
+                if u_turn < np.float32(turn_prob):
+                    want = (h0 + 1 + min(np.int64(u_head * np.float32(3)), 2)) % 4
+                if feas[want]:
+                    nh, g = want, True
+                else:
+                    pick = min(np.int64(u_pick * np.float32(n_feas)), max(n_feas - 1, 0))
+                    nh, rank = 0, -1
+                    for h in range(4):
+                        if feas[h]:
+                            rank += 1
+                            if rank == pick:
+                                nh = h
+                                break
+                    g = n_feas > 0
+            g = g and moving
+            new_heading[j] = nh
+            go[j] = g
+            if g:
+                tgt[j] = (dyn_pos[b, j, 0] + _DR[nh + 1]) * W + dyn_pos[b, j, 1] + _DC[nh + 1]
+            else:
+                tgt[j] = dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]
+        won = np.ones(D, dtype=np.bool_)
+        for j in range(D):
+            if go[j]:
+                for k in range(j):
+                    if go[k] and tgt[k] == tgt[j]:
+                        won[j] = False
+                        break
+        dyn_new = np.zeros(H * W, dtype=np.bool_)
+        for j in range(D):
+            if go[j] and won[j]:
+                dyn_pos[b, j, 0] = tgt[j] // W
+                dyn_pos[b, j, 1] = tgt[j] % W
+                heading[b, j] = new_heading[j]
+            dyn_new[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] = True
+
+        # Robot moves: collisions with obstacles, then robot-robot conflicts to a fixpoint.
+        cur = np.zeros(N, dtype=np.int64)
+        rt = np.zeros(N, dtype=np.int64)
+        for i in range(N):
+            cur[i] = robot_pos[b, i, 0] * W + robot_pos[b, i, 1]
+            a = act[i]
+            rt[i] = (robot_pos[b, i, 0] + _DR[a]) * W + robot_pos[b, i, 1] + _DC[a]
+            if a != 0 and dyn_new[rt[i]]:
+                out_collision[b, i] = True
+                rt[i] = cur[i]
+        wants = rt != cur
+        if N > 1:
+            revert = np.zeros(N, dtype=np.bool_)
+            for _ in range(N + 1):
+                any_revert = False
+                for i in range(N):
+                    revert[i] = False
+                    if rt[i] == cur[i]:
+                        continue
+                    for k in range(N):
+                        if k != i and (rt[k] == rt[i] or (rt[i] == cur[k] and cur[i] == rt[k])):
+                            revert[i] = True
+                            any_revert = True
+                            break
+                if not any_revert:
+                    break
+                for i in range(N):
+                    if revert[i]:
+                        rt[i] = cur[i]
+        n_coll = 0
+        n_block = 0
+        for i in range(N):
+            out_blocked[b, i] = wants[i] and rt[i] == cur[i]
+            moved = rt[i] != cur[i]
+            out_moved[b, i] = moved
+            out_action[b, i] = act[i] if moved else 0
+            robot_pos[b, i, 0] = rt[i] // W
+            robot_pos[b, i, 1] = rt[i] % W
+            n_coll += out_collision[b, i]
+            n_block += out_blocked[b, i]
+
+        # Sensing: new cells per robot against the map before this step's sensing, then write.
+        for i in range(N):
+            r0 = robot_pos[b, i, 0]
+            c0 = robot_pos[b, i, 1]
+            cnt = 0
+            for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
+                for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
+                    if known[b, r, c] == 0:
+                        cnt += 1
+            out_new[b, i] = cnt
+        for i in range(N):
+            r0 = robot_pos[b, i, 0]
+            c0 = robot_pos[b, i, 1]
+            for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
+                for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
+                    v = 2 if (static[b, r, c] or dyn_new[r * W + c]) else 1
+                    if known[b, r, c] == 0:
+                        known_count[b] += 1
+                    known[b, r, c] = v
+        # Frontiers can only change within one cell of a sensed window.
+        for i in range(N):
+            r0 = robot_pos[b, i, 0]
+            c0 = robot_pos[b, i, 1]
+            for r in range(max(r0 - radius - 1, 0), min(r0 + radius + 2, H)):
+                for c in range(max(c0 - radius - 1, 0), min(c0 + radius + 2, W)):
+                    f = _is_frontier(known, b, r, c, H, W)
+                    if f != frontier[b, r, c]:
+                        frontier_count[b] += 1 if f else -1
+                        frontier[b, r, c] = f
+
+        # Bookkeeping and metrics.
+        t[b] += 1
+        collisions[b] += n_coll
+        blocked_total[b] += n_block
+        coverage[b, min(t[b], T)] = np.float32(known_count[b]) / np.float32(H * W)
+        explored = frontier_count[b] == 0
+        nd = explored or t[b] >= T
+        if explored:
+            success[b] = True
+        if nd:
+            done[b] = True
+            out_newly_done[b] = True
+        else:
+            for i in range(N):
+                visited[b, i, robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] = True
+        for i in range(N):
+            out_reached[b, i] = (
+                robot_pos[b, i, 0] == goals[b, i, 0] and robot_pos[b, i, 1] == goals[b, i, 1]
+            )
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, out_goal_vec):
+    """Same as observation.local_observation: out_window [B, N, 5, S, S] float32 (zeroed
+    here), out_goal_vec [B, N, 2] float32."""
+    B, H, W = known.shape
+    N = robot_pos.shape[1]
+    D = dyn_pos.shape[1]
+    S = 2 * radius + 1
+    for b in numba.prange(B):
+        occ = np.zeros(H * W, dtype=np.int8)
+        for j in range(D):
+            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] |= 1
+        for i in range(N):
+            occ[robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] |= 2
+        for i in range(N):
+            r0 = robot_pos[b, i, 0]
+            c0 = robot_pos[b, i, 1]
+            for dr in range(S):
+                for dc in range(S):
+                    r = r0 + dr - radius
+                    c = c0 + dc - radius
+                    if 0 <= r < H and 0 <= c < W:
+                        k = known[b, r, c]
+                        o = occ[r * W + c]
+                        out_window[b, i, 0, dr, dc] = 1.0 if k >= 2 else 0.0
+                        out_window[b, i, 1, dr, dc] = 1.0 if (o & 1) else 0.0
+                        out_window[b, i, 2, dr, dc] = 1.0 if (o & 2) else 0.0
+                        out_window[b, i, 3, dr, dc] = 1.0 if k == 0 else 0.0
+                    else:
+                        out_window[b, i, 0, dr, dc] = 1.0
+                        out_window[b, i, 1, dr, dc] = 0.0
+                        out_window[b, i, 2, dr, dc] = 0.0
+                        out_window[b, i, 3, dr, dc] = 0.0
+                    out_window[b, i, 4, dr, dc] = 0.0
+            out_window[b, i, 2, radius, radius] = 0.0
+            gr = goals[b, i, 0]
+            gc = goals[b, i, 1]
+            if gr >= 0:
+                orr = min(max(gr - r0, -radius), radius) + radius
+                occ_c = min(max(gc - c0, -radius), radius) + radius
+                out_window[b, i, 4, orr, occ_c] = 1.0
+                out_goal_vec[b, i, 0] = min(
+                    max(np.float32(gr - r0) / np.float32(H), np.float32(-1)), np.float32(1)
+                )
+                out_goal_vec[b, i, 1] = min(
+                    max(np.float32(gc - c0) / np.float32(W), np.float32(-1)), np.float32(1)
+                )
+            else:
+                out_goal_vec[b, i, 0] = 0.0
+                out_goal_vec[b, i, 1] = 0.0
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def action_mask_kernel(known, robot_pos, out_mask):
+    """Same as dynamics.action_mask: out_mask [B, N, 5] bool."""
+    B, H, W = known.shape
+    N = robot_pos.shape[1]
+    for b in numba.prange(B):
+        for i in range(N):
+            out_mask[b, i, 0] = True
+            for a in range(1, 5):
+                r = robot_pos[b, i, 0] + _DR[a]
+                c = robot_pos[b, i, 1] + _DC[a]
+                out_mask[b, i, a] = 0 <= r < H and 0 <= c < W and known[b, r, c] != 2
+
+
+@numba.njit(cache=True, parallel=True, nogil=True)
+def nearest_frontier_kernel(frontier, robot_pos, need, out_goals):
+    """Manhattan-nearest frontier cell (ties: lowest flat index) for robots with need [B, N];
+    out_goals [B, N, 2] is written only for them ((-1, -1) when there is no frontier)."""
+    B, H, W = frontier.shape
+    N = robot_pos.shape[1]
+    for b in numba.prange(B):
+        for i in range(N):
+            if not need[b, i]:
+                continue
+            r0 = robot_pos[b, i, 0]
+            c0 = robot_pos[b, i, 1]
+            best = -1
+            for d in range(H + W - 1):
+                # cells at Manhattan distance d, scanned in row-major order
+                for r in range(max(r0 - d, 0), min(r0 + d, H - 1) + 1):
+                    rest = d - abs(r - r0)
+                    c = c0 - rest
+                    if 0 <= c < W and frontier[b, r, c]:
+                        best = r * W + c
+                        break
+                    c = c0 + rest
+                    if rest > 0 and 0 <= c < W and frontier[b, r, c]:
+                        best = r * W + c
+                        break
+                if best >= 0:
+                    break
+            if best >= 0:
+                out_goals[b, i, 0] = best // W
+                out_goals[b, i, 1] = best % W
+            else:
+                out_goals[b, i, 0] = -1
+                out_goals[b, i, 1] = -1
