@@ -278,8 +278,8 @@ class World:
             newly_done,
         )
 
+    def _step_torch(self, actions: torch.Tensor) -> StepInfo:
         H, W = self.H, self.W
-        B, N, H, W = self.B, self.N, self.H, self.W
         active = ~self.done  # [B]
         mask = self.action_mask()
         actions = actions.long().clamp(0, 4)
