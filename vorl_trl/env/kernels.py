@@ -84,6 +84,7 @@ def step_kernel(
     patrol,
     radius,
     T,
+    scratch,
     out_action,
     out_moved,
     out_collision,
@@ -94,7 +95,8 @@ def step_kernel(
     goals,
 ):
     """One step of every unfinished world, in place. Shapes as in `World`; out_* are [B, N]
-    (out_newly_done [B])."""
+    (out_newly_done [B]); scratch [B, H*W] int8 is all zero and left so (bit 1: obstacle at t,
+    bit 2: robot at t, bit 4: obstacle at t+1)."""
     B, H, W = static.shape
     N = robot_pos.shape[1]
     D = dyn_pos.shape[1]
@@ -110,9 +112,11 @@ def step_kernel(
             out_new[b, i] = 0
         if done[b]:
             continue
-        occ = np.zeros(H * W, dtype=np.int8)  # 1 dynamic obstacle, 2 robot (positions at t)
+        occ = scratch[b]
+        old = np.empty(D, dtype=np.int64)
         for j in range(D):
-            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] = 1
+            old[j] = dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]
+            occ[old[j]] = 1
         for i in range(N):
             occ[robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] = 2
 
@@ -185,13 +189,12 @@ def step_kernel(
                     if go[k] and tgt[k] == tgt[j]:
                         won[j] = False
                         break
-        dyn_new = np.zeros(H * W, dtype=np.bool_)
         for j in range(D):
             if go[j] and won[j]:
                 dyn_pos[b, j, 0] = tgt[j] // W
                 dyn_pos[b, j, 1] = tgt[j] % W
                 heading[b, j] = new_heading[j]
-            dyn_new[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] = True
+            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] |= 4
 
         # Robot moves: collisions with obstacles, then robot-robot conflicts to a fixpoint.
         cur = np.zeros(N, dtype=np.int64)
@@ -200,7 +203,7 @@ def step_kernel(
             cur[i] = robot_pos[b, i, 0] * W + robot_pos[b, i, 1]
             a = act[i]
             rt[i] = (robot_pos[b, i, 0] + _DR[a]) * W + robot_pos[b, i, 1] + _DC[a]
-            if a != 0 and dyn_new[rt[i]]:
+            if a != 0 and occ[rt[i]] & 4:
                 out_collision[b, i] = True
                 rt[i] = cur[i]
         wants = rt != cur
@@ -249,10 +252,15 @@ def step_kernel(
             c0 = robot_pos[b, i, 1]
             for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
                 for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
-                    v = 2 if (static[b, r, c] or dyn_new[r * W + c]) else 1
+                    v = 2 if (static[b, r, c] or occ[r * W + c] & 4) else 1
                     if known[b, r, c] == 0:
                         known_count[b] += 1
                     known[b, r, c] = v
+        for j in range(D):
+            occ[old[j]] = 0
+            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] = 0
+        for i in range(N):
+            occ[cur[i]] = 0
         # Frontiers can only change within one cell of a sensed window.
         for i in range(N):
             r0 = robot_pos[b, i, 0]

@@ -82,6 +82,7 @@ class World:
         self.frontier_count = torch.zeros(B, dtype=torch.long, device=dev)
         self.known_count = torch.zeros(B, dtype=torch.long, device=dev)
         self._mask: torch.Tensor | None = None  # cached action mask of the current state
+        self._scratch = np.zeros((B, H * W), dtype=np.int8)  # numba kernel's occupancy grid
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -259,6 +260,7 @@ class World:
             c.pattern == "patrol",
             c.sense_radius,
             self.T,
+            self._scratch,
             executed.numpy(),
             out["moved"].numpy(),
             out["collision"].numpy(),
