@@ -1,0 +1,183 @@
+"""Execution fidelity: the logistic gate, hysteresis and online self-supervised adaptation
+(paper eq. 7-12, SPEC section 4). Pure tensor functions, batched [B, N, ...]."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+
+GATE_FEATURES = (
+    "crowding",
+    "stuck",
+    "goal_distance",
+    "feasible_ratio",
+    "unknown_robot",
+    "unknown_goal",
+    "blockage",
+    "planner_ok",
+)
+
+
+@dataclass
+class GateConfig:
+    """Constants of the gate. The paper gives none of these values; the defaults are ours."""
+
+    init: str = "cold"  # cold (w = 0, b = 0) | warm (fitted checkpoint)
+    checkpoint: str | None = None  # warm start file; None = the one shipped with the package
+    online: bool = False  # online adaptation (eq. 9-12)
+    labelling: str = "paper"  # paper: label every window | branch_aware: see `pseudo_label`
+    tau_high: float = 0.6  # tau_H
+    tau_low: float = 0.4  # tau_L
+    dwell: int = 3  # K
+    window: int = 8  # W: history length for stuck / progress / oscillation
+    update_every: int = 4  # Delta_up
+    lr: float = 0.05  # eta
+    l2: float = 1e-3  # lambda_reg
+    margin: float = 0.5  # m
+    w_cov: float = 0.1  # omega_cov, per newly observed cell
+    w_dist: float = 1.0  # omega_dist, per cell of BFS progress
+    w_risk: float = 2.0  # omega_risk, per collision or blocked move
+    w_stall: float = 0.5  # omega_stall, per step without progress
+    interaction_radius: int = 3  # R_u (crowding feature)
+    unknown_radius: int | None = None  # window of features 5-6, defaults to R_s (SPEC)
+    weights: list[float] = field(default_factory=list)  # frozen w (8 values) overriding init
+    bias: float | None = None  # frozen b overriding init
+
+
+def gate_probability(z: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Eq. 6 of section IV-C: p = sigmoid(w^T z + b). z [B, N, 8], w [B, N, 8], b [B, N] -> [B, N]."""
+    return torch.sigmoid((w * z).sum(-1) + b)
+
+
+def hysteresis_counters(
+    p: torch.Tensor, c_high: torch.Tensor, c_low: torch.Tensor, tau_high: float, tau_low: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 7: consecutive-step counters c^H = 1{p >= tau_H}(c^H + 1), c^L = 1{p <= tau_L}(c^L + 1)."""
+    c_high = torch.where(p >= tau_high, c_high + 1, 0)
+    c_low = torch.where(p <= tau_low, c_low + 1, 0)
+    return c_high, c_low
+
+
+def switch_state(
+    s: torch.Tensor, c_high: torch.Tensor, c_low: torch.Tensor, dwell: int
+) -> torch.Tensor:
+    """Eq. 8: s [B, N] bool (True = planner) flips only after `dwell` consistent steps."""
+    to_planner = ~s & (c_high >= dwell)
+    to_reactive = s & (c_low >= dwell)
+    return (s | to_planner) & ~to_reactive
+
+
+def surrogate_score(
+    d_cov: torch.Tensor,
+    d_dist: torch.Tensor,
+    risk: torch.Tensor,
+    stall: torch.Tensor,
+    cfg: GateConfig,
+) -> torch.Tensor:
+    """Eq. 9: Q = w_cov dcov + w_dist ddist - w_risk risk - w_stall stall, each summed over the
+    last W steps. All [B, N]."""
+    return cfg.w_cov * d_cov + cfg.w_dist * d_dist - cfg.w_risk * risk - cfg.w_stall * stall
+
+
+def pseudo_label(
+    q: torch.Tensor, planner_share: torch.Tensor | None = None, branch_aware: bool = False
+) -> torch.Tensor:
+    """Eq. 10: y = 1{Q >= 0} [B, N]; the paper labels every window, whichever branch ran.
+
+    branch_aware: the outcome credits the branch that ran (planner_share [B, N], the share of
+    the window's steps on the planner). A window run mostly by the planner keeps y = 1{Q >= 0};
+    one run mostly by the reactive policy is inverted: a good reactive window says "stay
+    reactive" (y = 0), a bad one says "try the planner" (y = 1).
+    """
+    y = (q >= 0).float()
+    if branch_aware and planner_share is not None:
+        reactive = planner_share < 0.5
+        y = torch.where(reactive, 1.0 - y, y)
+    return y
+
+
+def online_update(
+    w: torch.Tensor,
+    b: torch.Tensor,
+    z: torch.Tensor,
+    p: torch.Tensor,
+    y: torch.Tensor,
+    q: torch.Tensor,
+    lr: float,
+    l2: float,
+    margin: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 11-12: one SGD step on the L2-regularised BCE where |Q| >= m.
+
+    w [B, N, 8], b [B, N], z [B, N, 8], p, y, q [B, N]."""
+    on = (q.abs() >= margin).float()
+    err = p - y  # dL/dlogit of the BCE
+    w = w - lr * on.unsqueeze(-1) * (err.unsqueeze(-1) * z + l2 * w)
+    b = b - lr * on * err
+    return w, b
+
+
+def bce_loss(z: torch.Tensor, y: torch.Tensor, w: torch.Tensor, b: torch.Tensor, l2: float) -> torch.Tensor:
+    """Mean regularised BCE of eq. 10-11 for one shared (w [8], b []) over pairs z [M, 8], y [M]."""
+    logits = z @ w + b
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, y)
+    return bce + 0.5 * l2 * (w * w).sum()
+
+
+def fit_gate(
+    z: torch.Tensor, y: torch.Tensor, l2: float = 1e-3, steps: int = 200
+) -> tuple[torch.Tensor, torch.Tensor, float, float]:
+    """Warm start: fit (w, b) on (z, y) pairs with the same regularised BCE (L-BFGS, full batch).
+
+    Returns (w [8], b [], loss at w = 0, b = 0, loss after)."""
+    w = torch.zeros(z.shape[-1], dtype=torch.float64, requires_grad=True)
+    b = torch.zeros((), dtype=torch.float64, requires_grad=True)
+    z, y = z.double(), y.double()
+    with torch.no_grad():
+        before = float(bce_loss(z, y, w, b, l2))
+    opt = torch.optim.LBFGS([w, b], max_iter=steps, line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        loss = bce_loss(z, y, w, b, l2)
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    with torch.no_grad():
+        after = float(bce_loss(z, y, w, b, l2))
+    return w.detach().float(), b.detach().float(), before, after
+
+
+def save_gate(path: str | Path, w: torch.Tensor, b: torch.Tensor, meta: dict) -> None:
+    """A small gate checkpoint: weights, bias, the feature order and metadata (config, counts,
+    losses). Loads with torch.load(weights_only=True)."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    torch.save(
+        {"w": w.float(), "b": b.float().reshape(()), "features": list(GATE_FEATURES),
+         "meta": json.loads(json.dumps(meta, default=str))},
+        path,
+    )
+
+
+def load_gate(path: str | Path) -> tuple[torch.Tensor, torch.Tensor, dict]:
+    """(w [8], b [], meta) from a gate checkpoint; clear errors for a missing or wrong file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"gate checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as err:  # noqa: BLE001 - re-raised with the file's name
+        raise ValueError(f"gate checkpoint {path} cannot be read: {err}") from None
+    if not isinstance(ckpt, dict) or "w" not in ckpt or "b" not in ckpt:
+        raise ValueError(f"gate checkpoint {path} has no 'w'/'b' entries")
+    if list(ckpt.get("features", [])) != list(GATE_FEATURES):
+        raise ValueError(f"gate checkpoint {path} has feature order {ckpt.get('features')}, expected {GATE_FEATURES}")
+    return ckpt["w"].float(), ckpt["b"].float(), ckpt.get("meta", {})
+
+
+def config_dict(cfg: GateConfig) -> dict:
+    return asdict(cfg)
