@@ -1,0 +1,21 @@
+# vorl-eval: one setting = `runs` worlds rolled out as one batch (SPEC section 6).
+# Typed by EvalConfig (vorl_trl/evaluation/config.py); groups: env, executor, allocator.
+defaults:
+  - eval_schema
+  - env: default
+  - executor: random
+  - allocator: nearest
+  - _self_
+
+runs: 100         # worlds of the setting, one batch
+seed: 10000       # evaluation seeds start at 10 000 (SPEC 6)
+record: 0         # episodes to save as SPEC 7 records
+device: cpu
+progress: true    # tqdm bar on stderr (only when it is a terminal)
+
+hydra:
+  run:
+    dir: outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}

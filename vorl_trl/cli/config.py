@@ -1,0 +1,144 @@
+"""Hydra ConfigStore registration of the typed config schemas (the only Hydra-aware config code).
+
+Every config group's YAML starts with `defaults: [<option>_schema, _self_]`, which types it by the
+dataclass stored here under the same group: a misspelt key fails at start-up, and the CLI lists
+the valid ones. To add an option `<name>` to the `executor` or `allocator` group:
+
+1. write the dataclass (field `name: str = "<name>"` plus the constructor's parameters) next to
+   its implementation, and add it to `GROUP_SCHEMAS` below;
+2. register the class under `<name>` (`EXECUTORS` via `register_executor`, or `ALLOCATORS` of
+   `vorl_trl.allocation`);
+3. drop `conf/<group>/<name>.yaml` starting with `defaults: [<name>_schema, _self_]`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, is_dataclass
+
+from hydra import compose, initialize_config_dir
+from hydra.core.config_store import ConfigStore
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import MissingConfigException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
+
+from vorl_trl.env.config import EnvConfig
+from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
+
+# group -> option name -> schema dataclass, stored as `<group>/<name>_schema`.
+GROUP_SCHEMAS: dict[str, dict[str, type]] = {
+    "executor": {
+        "random": RandomExecutorConfig,
+    },
+    "allocator": {
+        "nearest": NearestAllocatorConfig,
+    },
+}
+
+
+def register_configs() -> None:
+    """Store the schemas (idempotent: ConfigStore entries are simply overwritten)."""
+    cs = ConfigStore.instance()
+    cs.store(name="eval_schema", node=EvalConfig)
+    cs.store(group="env", name="env_schema", node=EnvConfig)
+    for group, options in GROUP_SCHEMAS.items():
+        for name, node in options.items():
+            cs.store(group=group, name=f"{name}_schema", node=node)
+
+
+# Hydra flags that take a value (so the next token is not an override) and flags after which
+# the command does something else than composing our config (help, another config source, ...).
+_VALUE_FLAGS = {"--cfg", "-c", "--package", "-p"}
+_SKIP_FLAGS = {
+    "--help", "-h", "--hydra-help", "--version", "--info", "-i", "--shell-completion", "-sc",
+    "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd", "--experimental-rerun",
+}  # fmt: skip
+
+
+def _overrides_of(argv: list[str]) -> list[str] | None:
+    """The override tokens of a Hydra command line, None when the precheck does not apply."""
+    overrides, skip_next = [], False
+    for token in argv:
+        if skip_next:
+            skip_next = False
+        elif token.startswith("-"):
+            flag = token.split("=", 1)[0]
+            if flag in _SKIP_FLAGS:
+                return None
+            skip_next = flag in _VALUE_FLAGS and "=" not in token
+        else:
+            overrides.append(token)
+    return overrides
+
+
+def _first_of_sweeps(overrides: list[str]) -> list[str] | None:
+    """Non-hydra overrides with every sweep replaced by its first value (None if unparsable)."""
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+        out = []
+        for ov in parsed:
+            if ov.is_hydra_override():
+                continue
+            if ov.is_sweep_override():
+                out.append(f"{ov.get_key_element()}={next(iter(ov.sweep_string_iterator()))}")
+            else:
+                out.append(ov.input_line)
+        return out
+    except Exception:  # the parser's own error is reported by Hydra itself
+        return None
+
+
+def explain_config_error(err: BaseException) -> str | None:
+    """One line for a composition error (a bad key lists the valid keys, a bad group option the
+    valid options); None when the error is not one of those."""
+    seen = err
+    while seen is not None:
+        if isinstance(seen, MissingConfigException) and seen.options is not None:
+            group = (seen.missing_cfg_file or "?").rsplit("/", 1)
+            options = sorted(o for o in seen.options if not o.endswith("_schema"))
+            what = f"{group[0]}={group[-1]}" if len(group) == 2 else str(seen).splitlines()[0]
+            return f"{what} is not an option; valid options: {', '.join(options)}"
+        if isinstance(seen, OmegaConfBaseException) and getattr(seen, "full_key", None):
+            first = str(seen).splitlines()[0]
+            if isinstance(seen, (ConfigAttributeError, ConfigKeyError)) and is_dataclass(
+                seen.object_type
+            ):
+                valid = ", ".join(f.name for f in fields(seen.object_type))
+                parent = seen.full_key.rpartition(".")[0] or "top level"
+                return f"unknown key {seen.full_key!r}; valid keys of {parent}: {valid}"
+            return f"{seen.full_key}: {first}"
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+def precheck(conf_dir: str, config_name: str, argv: list[str]) -> str | None:
+    """Compose the config once with the command line's overrides; a one-line message for a
+    misspelt key, a wrong type or a missing group option, None when it composes (or when the
+    command line is one Hydra should judge by itself: --help, another config source, ...)."""
+    overrides = _overrides_of(argv)
+    overrides = _first_of_sweeps(overrides) if overrides is not None else None
+    if overrides is None:
+        return None
+    try:
+        with initialize_config_dir(config_dir=conf_dir, version_base="1.3"):
+            cfg = compose(config_name, overrides=overrides)
+    except Exception as err:
+        return explain_config_error(err)
+    return _added_keys(cfg)
+
+
+def _added_keys(node: DictConfig, path: str = "") -> str | None:
+    """A message for a key that `+key=...` added outside a dataclass schema (to_object would
+    silently drop it), None when every typed node holds only its fields."""
+    kind = OmegaConf.get_type(node)
+    valid = [f.name for f in fields(kind)] if is_dataclass(kind) else None
+    for key in node.keys():
+        full = f"{path}.{key}" if path else str(key)
+        if valid is not None and key not in valid:
+            where = path or "top level"
+            return f"unknown key {full!r}; valid keys of {where}: {', '.join(valid)}"
+        if key != "hydra" and OmegaConf.is_dict(child := node._get_node(key)):
+            found = _added_keys(child, full)
+            if found:
+                return found
+    return None

@@ -1,0 +1,62 @@
+"""Batched evaluation: rollouts, episode records, aggregation and the run's output files."""
+
+from __future__ import annotations
+
+from vorl_trl.evaluation.aggregate import (
+    CI_METHOD,
+    RESULTS_COLUMNS,
+    Setting,
+    aggregate,
+    episode_metrics,
+    summarize,
+    write_results_csv,
+)
+from vorl_trl.evaluation.components import (
+    allocator_registry,
+    build_allocator,
+    build_executor,
+    executor_registry,
+)
+from vorl_trl.evaluation.config import (
+    EVAL_SEED,
+    EvalConfig,
+    NearestAllocatorConfig,
+    RandomExecutorConfig,
+)
+from vorl_trl.evaluation.record import (
+    RECORD_SPEC,
+    check_record,
+    episode_path,
+    read_episode,
+    write_episode,
+)
+from vorl_trl.evaluation.rollout import RolloutResult, rollout
+from vorl_trl.evaluation.runner import evaluate, prepare, setting_of
+
+__all__ = [
+    "CI_METHOD",
+    "EVAL_SEED",
+    "RECORD_SPEC",
+    "RESULTS_COLUMNS",
+    "EvalConfig",
+    "NearestAllocatorConfig",
+    "RandomExecutorConfig",
+    "RolloutResult",
+    "Setting",
+    "aggregate",
+    "allocator_registry",
+    "build_allocator",
+    "build_executor",
+    "check_record",
+    "episode_metrics",
+    "episode_path",
+    "evaluate",
+    "executor_registry",
+    "prepare",
+    "read_episode",
+    "rollout",
+    "setting_of",
+    "summarize",
+    "write_episode",
+    "write_results_csv",
+]
