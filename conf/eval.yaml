@@ -5,6 +5,7 @@ defaults:
   - env: default
   - executor: random
   - allocator: nearest
+  - gate: auto
   - _self_
 
 runs: 100         # worlds of the setting, one batch

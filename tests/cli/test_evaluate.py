@@ -138,3 +138,16 @@ def test_config__every_group_option_composes_into_a_valid_typed_config(group, op
     assert typed.allocator.name in allocator_registry()
     if group != "env":
         assert getattr(typed, group).name == option  # yaml name <-> registry key
+
+
+def test_evaluate__gate_on_an_ungated_executor_fails_at_start_up(monkeypatch, capsys):
+    code, err = _main_in_process(monkeypatch, capsys, *TINY, "gate=warm_adapt")
+    assert code == 2 and "gate=warm_adapt needs a gated executor" in err
+
+
+@pytest.mark.parametrize("option", _options("gate"))
+def test_config__every_gate_option_composes(option):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("eval", overrides=[f"gate={option}"])
+    typed = OmegaConf.to_object(cfg)
+    assert typed.gate.name == option

@@ -24,6 +24,7 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBase
 
 from vorl_trl.env.config import EnvConfig
 from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
+from vorl_trl.execution.gate import GateConfig
 
 # group -> option name -> schema dataclass, stored as `<group>/<name>_schema`.
 GROUP_SCHEMAS: dict[str, dict[str, type]] = {
@@ -41,6 +42,7 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     cs.store(name="eval_schema", node=EvalConfig)
     cs.store(group="env", name="env_schema", node=EnvConfig)
+    cs.store(group="gate", name="gate_schema", node=GateConfig)
     for group, options in GROUP_SCHEMAS.items():
         for name, node in options.items():
             cs.store(group=group, name=f"{name}_schema", node=node)

@@ -16,6 +16,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vorl_trl.env.config import ConfigError, EnvConfig, resolve_device
+from vorl_trl.execution.gate import GateConfig
+
+GATE_PRESETS = {  # gate option -> (init, online)
+    "cold_static": ("cold", False),
+    "warm_static": ("warm", False),
+    "cold_adapt": ("cold", True),
+    "warm_adapt": ("warm", True),
+}
 
 # SPEC section 6: evaluation seeds start at 10 000, disjoint from training and gate fitting.
 EVAL_SEED = 10_000
@@ -52,6 +60,7 @@ class EvalConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     executor: Any = field(default_factory=RandomExecutorConfig)
     allocator: Any = field(default_factory=NearestAllocatorConfig)
+    gate: GateConfig = field(default_factory=lambda: GateConfig(name="auto"))
 
     def validate(self) -> EvalConfig:
         """Raise ConfigError (one line: what and why) on the first invalid field; returns self."""
@@ -67,4 +76,30 @@ class EvalConfig:
             option = getattr(self, group)
             if not isinstance(getattr(option, "name", None), str) or not option.name:
                 raise ConfigError(f"{group} config {option!r} has no `name` (its registry key)")
+        self._resolve_gate()
         return self
+
+    def _resolve_gate(self) -> None:
+        """`auto` -> warm_adapt for a gated executor, none otherwise; a gate on an executor
+        without one is an invalid combination."""
+        from vorl_trl.evaluation.components import executor_registry
+
+        cls = executor_registry().get(self.executor.name)
+        gated = bool(getattr(cls, "gated", False))
+        name = self.gate.name
+        if name == "auto":
+            name = "warm_adapt" if gated else "none"
+        if name == "none":
+            if gated:
+                raise ConfigError(f"executor={self.executor.name} needs a gate: gate={'|'.join(GATE_PRESETS)}")
+        elif not gated:
+            raise ConfigError(
+                f"gate={name} needs a gated executor (executor=hybrid); executor={self.executor.name} has no gate"
+            )
+        elif name not in GATE_PRESETS:
+            raise ConfigError(f"unknown gate {name!r}: use {', '.join(GATE_PRESETS)} or none")
+        else:
+            init, online = GATE_PRESETS[name]
+            if self.gate.name == "auto":
+                self.gate.init, self.gate.online = init, online
+        self.gate.name = name

@@ -70,14 +70,14 @@ def rollout(
 ) -> RolloutResult:
     """Run every world of a freshly reset `world` until it is done (at most world.T steps).
 
-    Per step: executor.act -> world.step -> executor.observe -> goal_provider.update, all batched;
-    the first `record` worlds' state is kept for their episode records.
+    Per step (paper Algorithm 1): executor.fidelity -> goal_provider.update(p) -> executor.act
+    -> world.step -> executor.observe, all batched; the first `record` worlds' state is kept for
+    their episode records (goals[t] is the goal assigned at t).
     """
     start = time.perf_counter()
     B, N, dev = world.B, world.N, world.device
     k = min(int(record), B)
     executor.reset(world)
-    goal_provider.update(world)
 
     robot_steps = torch.zeros(B, dtype=torch.long, device=dev)
     planner_steps = torch.zeros(B, dtype=torch.long, device=dev)
@@ -100,10 +100,12 @@ def rollout(
     running = bool(active.any())
     while running and len(step_wall) < world.T:
         tic = time.perf_counter()
+        goal_provider.update(world, executor.fidelity(world))
+        if k:
+            states[-1]["goals"] = world.goals[:k].clone()  # [k, N, 2]
         out = executor.act(world)
         info = world.step(out.actions)
         executor.observe(world, out, info)
-        goal_provider.update(world, out.fidelity)
 
         live = active.unsqueeze(1)  # [B, 1]
         branch = out.branch.to(torch.int8)  # [B, N]

@@ -32,12 +32,9 @@ from vorl_trl.evaluation.record import episode_path, write_episode
 from vorl_trl.evaluation.rollout import RolloutResult, rollout
 
 
-def gate_name(executor_cfg: Any) -> str:
-    """The executor's gate option name ("none" when the executor has no gate)."""
-    gate = getattr(executor_cfg, "gate", None)
-    if gate is None:
-        return "none"
-    return gate if isinstance(gate, str) else str(getattr(gate, "name", type(gate).__name__))
+def gate_name(cfg: EvalConfig) -> str:
+    """The run's gate option ("none" when the executor has no gate; resolved by validate)."""
+    return cfg.gate.name if cfg.gate.name != "auto" else "none"
 
 
 def setting_of(cfg: EvalConfig, world: World) -> Setting:
@@ -48,7 +45,7 @@ def setting_of(cfg: EvalConfig, world: World) -> Setting:
         tag = re.sub(r"[^A-Za-z0-9]+", "-", Path(cfg.env.map).stem).strip("-") or "map"
     else:
         tag = f"s{H}" if H == W else f"s{H}x{W}"
-    gate = gate_name(cfg.executor)
+    gate = gate_name(cfg)
     name = f"{tag}_n{world.N}_d{world.D}_{cfg.allocator.name}_{cfg.executor.name}"
     if gate != "none":
         name += f"_{gate}"
@@ -69,7 +66,7 @@ def prepare(cfg: EvalConfig) -> tuple[World, Any, Any]:
     """Validate everything and build (world, allocator, executor); ConfigError on bad input."""
     cfg.validate()
     device: torch.device = resolve_device(cfg.device)
-    context = {"seed": cfg.seed, "device": device, "env": cfg.env}
+    context = {"seed": cfg.seed, "device": device, "env": cfg.env, "gate": cfg.gate}
     executor = build_executor(cfg.executor, context)
     allocator = build_allocator(
         cfg.allocator, {**context, "reassign_every": cfg.env.reassign_every}

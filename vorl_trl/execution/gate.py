@@ -23,8 +23,11 @@ GATE_FEATURES = (
 
 @dataclass
 class GateConfig:
-    """Constants of the gate. The paper gives none of these values; the defaults are ours."""
+    """Constants of the gate (`gate` group). The paper gives none of these values; the defaults
+    are ours. `name` is the option: cold_static, warm_static, cold_adapt, warm_adapt; `auto`
+    (the evaluator's default) means warm_adapt for a gated executor and none otherwise."""
 
+    name: str = "cold_static"
     init: str = "cold"  # cold (w = 0, b = 0) | warm (fitted checkpoint)
     checkpoint: str | None = None  # warm start file; None = the one shipped with the package
     online: bool = False  # online adaptation (eq. 9-12)

@@ -28,12 +28,18 @@ class ExecOutput:
 
 
 class Executor:
-    """Base class: `reset` when worlds (re)start, `act` once per step before `World.step`."""
+    """Base class. Per step: `fidelity` (before the allocator reassigns goals), `act`, then
+    `World.step`, then `observe`; `reset` when worlds (re)start."""
 
     name: ClassVar[str] = ""
 
     def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
         """Clear per-robot state of the worlds where mask [B] is True (all when None)."""
+
+    def fidelity(self, world: World) -> torch.Tensor | None:
+        """p_{i,t} [B, N] for the allocator, computed before goals are reassigned; None when the
+        executor has no fidelity estimate (allocators then use p = 1)."""
+        return None
 
     def act(self, world: World) -> ExecOutput:
         raise NotImplementedError

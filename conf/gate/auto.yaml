@@ -1,0 +1,6 @@
+# warm_adapt for a gated executor (executor=hybrid), no gate otherwise
+defaults:
+  - gate_schema
+  - _self_
+
+name: auto

@@ -1,0 +1,8 @@
+# Gate initialisation cold, online adaptation true (Table II of the paper).
+defaults:
+  - gate_schema
+  - _self_
+
+name: cold_adapt
+init: cold
+online: true

@@ -1,0 +1,8 @@
+# Gate initialisation warm, online adaptation true (Table II of the paper).
+defaults:
+  - gate_schema
+  - _self_
+
+name: warm_adapt
+init: warm
+online: true
