@@ -1,5 +1,6 @@
 # vorl-eval: one setting = `runs` worlds rolled out as one batch (SPEC section 6).
-# Typed by EvalConfig (vorl_trl/evaluation/config.py); groups: env, executor, allocator.
+# Typed by EvalConfig (vorl_trl/evaluation/config.py); groups: env, executor, allocator, gate.
+# `+experiment=NAME` (conf/experiment/) runs every setting of a preset instead of one.
 defaults:
   - eval_schema
   - env: default
@@ -11,6 +12,8 @@ defaults:
 runs: 100         # worlds of the setting, one batch
 seed: 10000       # evaluation seeds start at 10 000 (SPEC 6)
 record: 0         # episodes to save as SPEC 7 records
+animate: 0        # of those, episodes to render as GIFs too (implies record >= animate)
+tensorboard: false  # eval/<setting>/... scalars in <run dir>/tensorboard
 device: cpu
 progress: true    # tqdm bar on stderr (only when it is a terminal)
 

@@ -1,7 +1,13 @@
-"""`vorl-eval`: evaluate one setting (conf/eval.yaml) and write its files into the Hydra run dir.
+"""`vorl-eval`: evaluate one setting (conf/eval.yaml), or every setting of an experiment preset
+(conf/experiment/), and write the files into the Hydra run dir.
 
     vorl-eval env.size=80 env.robots=16 env.dynamic_obstacles=16 runs=100 record=2
     vorl-eval -m env.dynamic_obstacles=8,16,32,64      # one run dir per setting
+    vorl-eval +experiment=table1                       # 24 settings, tables and plots
+    vorl-eval +experiment=table1 runs=2 experiment.scale=0.3 env.max_steps=30   # a smoke run
+
+An experiment's settings are composed here (the only Hydra-aware step): conf/eval.yaml with each
+setting's overrides, then the command line's (which win), then `experiment.scale`.
 
 Bad input (a misspelt key, a wrong type, an unknown group option, an invalid value) fails before
 any work with one line `vorl-eval: error: ...` on stderr and exit code 2.
@@ -13,6 +19,7 @@ import sys
 from pathlib import Path
 
 import hydra
+from hydra import compose
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -20,10 +27,18 @@ from omegaconf.errors import OmegaConfBaseException
 from vorl_trl import __version__
 from vorl_trl.cli.config import explain_config_error, precheck, register_configs
 from vorl_trl.env.config import ConfigError
-from vorl_trl.evaluation.runner import evaluate
+from vorl_trl.evaluation.config import EvalConfig, ExperimentConfig
+from vorl_trl.evaluation.experiment import (
+    SettingSpec,
+    apply_scale,
+    check_experiment,
+    expand,
+    run_experiment,
+)
 
 PROG = "vorl-eval"
 CONF_DIR = str(Path(__file__).resolve().parents[2] / "conf")  # the repository's conf/
+CONFIG_NAME = "eval"
 
 register_configs()
 
@@ -33,26 +48,64 @@ def _fail(message: str) -> None:
     sys.exit(2)
 
 
-@hydra.main(config_path=CONF_DIR, config_name="eval", version_base="1.3")
+def _typed(cfg: DictConfig, what: str = "") -> EvalConfig:
+    try:
+        return OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as err:
+        raise ConfigError(what + (explain_config_error(err) or str(err).splitlines()[0])) from None
+
+
+def compose_settings(
+    exp: ExperimentConfig,
+) -> tuple[list[SettingSpec], list[EvalConfig], list[str]]:
+    """One typed config per setting of `exp` (and its resolved YAML); ConfigError naming the
+    setting when its overrides do not compose."""
+    user = list(HydraConfig.get().overrides.task)
+    specs, cfgs, texts = expand(exp), [], []
+    for spec in specs:
+        what = f"{spec.describe()}: "
+        try:
+            composed = compose(CONFIG_NAME, overrides=[*spec.overrides, *user])
+        except Exception as err:  # Hydra's composition errors have no common base class
+            raise ConfigError(
+                what + (explain_config_error(err) or str(err).splitlines()[0])
+            ) from None
+        cfgs.append(apply_scale(_typed(composed, what), exp.scale))
+        texts.append(OmegaConf.to_yaml(composed, resolve=True))
+    return specs, cfgs, texts
+
+
+@hydra.main(config_path=CONF_DIR, config_name=CONFIG_NAME, version_base="1.3")
 def _run(cfg: DictConfig) -> None:
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        typed = OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as err:
-        _fail(explain_config_error(err) or str(err).splitlines()[0])
-    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    try:
-        row = evaluate(typed, out_dir)
+        typed = _typed(cfg)
     except ConfigError as err:
         _fail(str(err))
-    print(
-        f"{PROG} {__version__}: {row['setting']} runs={row['runs']} sr={row['sr_mean']:.3f} "
-        f"el_all={row['el_all_mean']:.1f} wall={row['wall_s']:.1f}s -> {out_dir}"
-    )
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    exp = typed.experiment
+    try:
+        if exp.name is None:
+            specs, cfgs, texts = [SettingSpec()], [typed], None
+        else:
+            check_experiment(exp)
+            specs, cfgs, texts = compose_settings(exp)
+        log = (lambda line: print(f"{PROG}: {line}", flush=True)) if exp.name else None
+        outputs = run_experiment(exp, specs, cfgs, out_dir, log=log, configs=texts)
+    except ConfigError as err:
+        _fail(str(err))
+    if exp.name is None:
+        row = outputs[0].row
+        print(
+            f"{PROG} {__version__}: {row['setting']} runs={row['runs']} sr={row['sr_mean']:.3f} "
+            f"el_all={row['el_all_mean']:.1f} wall={row['wall_s']:.1f}s -> {out_dir}"
+        )
+    else:
+        print(f"{PROG} {__version__}: {exp.name}: {len(outputs)} settings -> {out_dir}")
 
 
 def main() -> None:
-    message = precheck(CONF_DIR, "eval", sys.argv[1:])
+    message = precheck(CONF_DIR, CONFIG_NAME, sys.argv[1:])
     if message:
         _fail(message)
     _run()

@@ -44,23 +44,103 @@ class NearestAllocatorConfig:
 
 
 @dataclass
+class LevelConfig:
+    """One level of an experiment axis: a label, the Hydra overrides that select it, an optional
+    numeric value (the x of a curve plot) and the columns that pick the paper's row in the
+    experiment's reference CSV (e.g. {method: VORL-A*})."""
+
+    label: str = ""
+    overrides: list[str] = field(default_factory=list)
+    value: float | None = None
+    paper: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class AxisConfig:
+    """An experiment axis: a name (a table column, a plot's x/series/facet) and its levels."""
+
+    name: str = ""
+    levels: list[LevelConfig] = field(default_factory=list)
+
+
+@dataclass
+class PlotConfig:
+    """One PNG of an experiment (see `vorl_trl.evaluation.plots`).
+
+    kind `bars`: one bar per level of `series` (± std), a panel per metric; `curves`: metric
+    against the `value` of axis `x`, one line per level of `series`, a 95 % CI band (`band: std`
+    for ± std), one row of panels per level of `facet`; `coverage`: normalised new coverage over
+    time, one curve per setting (mean and 95 % CI over the runs).
+    """
+
+    name: str = "plot"
+    kind: str = "bars"
+    metrics: list[str] = field(default_factory=lambda: ["sr", "el", "overlap"])
+    x: str | None = None
+    series: str | None = None
+    facet: str | None = None
+    band: str = "ci95"
+
+
+@dataclass
+class ExperimentConfig:
+    """A preset of several settings (`vorl-eval +experiment=NAME`, conf/experiment/).
+
+    The settings are the product of the `axes` (in order, the last varying fastest); a setting's
+    overrides are its levels' overrides in axis order, followed by the command line's (so
+    `runs=2` or `env.max_steps=30` apply to every setting). `scale` shrinks (or grows) every
+    setting's world for quick runs: map sides x scale (at least 8), dynamic obstacles x scale^2
+    rounded up (the same density); robots unchanged. `metrics` are the table's columns, beside
+    the paper's figures from `reference` (a CSV of vorl_trl/evaluation/reference/). `params` are
+    free values that the overrides may interpolate (`executor=${experiment.params.baseline}`).
+    `select` keeps only some levels: each entry is a level label (or `axis=label`); on every
+    axis that has a selected level, only the selected levels are kept
+    (`experiment.select=[VORL-EXPLORE]`). `name` null: no experiment, one setting.
+    """
+
+    name: str | None = None
+    title: str = ""
+    axes: list[AxisConfig] = field(default_factory=list)
+    metrics: list[str] = field(default_factory=lambda: ["sr", "el", "overlap"])
+    reference: str | None = None
+    plots: list[PlotConfig] = field(default_factory=list)
+    scale: float = 1.0
+    params: dict[str, Any] = field(default_factory=dict)
+    select: list[str] = field(default_factory=list)
+    note: str = ""
+
+
+@dataclass
 class EvalConfig:
     """One setting: `runs` worlds of `env` rolled out as one batch with `allocator` + `executor`.
 
     World k of the setting is world k of `World(env, batch_size=runs, seed=seed)`, so two methods
     evaluated with the same `seed` see the same worlds, starts and obstacle draws (SPEC 6).
-    `record` episodes (the first ones) are saved as SPEC 7 records.
+    `record` episodes (the first ones) are saved as SPEC 7 records, `animate` of them also as
+    GIFs (animate implies record >= animate); `tensorboard` adds eval/ scalars to the run dir;
+    `experiment` expands the run into several settings (see ExperimentConfig).
     """
 
     runs: int = 100
     seed: int = EVAL_SEED
     record: int = 0
+    animate: int = 0
+    tensorboard: bool = False
     device: str = "cpu"
     progress: bool = True
     env: EnvConfig = field(default_factory=EnvConfig)
-    executor: Any = field(default_factory=RandomExecutorConfig)
-    allocator: Any = field(default_factory=NearestAllocatorConfig)
+    # None in the schema (an untyped node, so that Hydra can merge any option's dataclass into
+    # it; a dataclass default would pin the node to that class), the defaults when built in Python.
+    executor: Any = None
+    allocator: Any = None
     gate: GateConfig = field(default_factory=lambda: GateConfig(name="auto"))
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
+
+    def __post_init__(self) -> None:
+        if self.executor is None:
+            self.executor = RandomExecutorConfig()
+        if self.allocator is None:
+            self.allocator = NearestAllocatorConfig()
 
     def validate(self) -> EvalConfig:
         """Raise ConfigError (one line: what and why) on the first invalid field; returns self."""
@@ -68,6 +148,9 @@ class EvalConfig:
             raise ConfigError(f"runs must be at least 1, got {self.runs}")
         if self.record < 0:
             raise ConfigError(f"record must be >= 0, got {self.record}")
+        if self.animate < 0:
+            raise ConfigError(f"animate must be >= 0, got {self.animate}")
+        self.record = max(self.record, min(self.animate, self.runs))
         if self.seed < 0:
             raise ConfigError(f"seed must be >= 0, got {self.seed}")
         self.env.validate()
@@ -91,7 +174,9 @@ class EvalConfig:
             name = "warm_adapt" if gated else "none"
         if name == "none":
             if gated:
-                raise ConfigError(f"executor={self.executor.name} needs a gate: gate={'|'.join(GATE_PRESETS)}")
+                raise ConfigError(
+                    f"executor={self.executor.name} needs a gate: gate={'|'.join(GATE_PRESETS)}"
+                )
         elif not gated:
             raise ConfigError(
                 f"gate={name} needs a gated executor (executor=hybrid); executor={self.executor.name} has no gate"

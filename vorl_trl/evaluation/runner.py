@@ -2,20 +2,22 @@
 
 Files: `results.csv` (one row per setting), `metrics.json` (per-episode metrics and aggregates,
 per setting), `version.txt`, and `episodes/<setting>/episode_<k>.npz` for the first `record`
-episodes (SPEC section 7).
+episodes (SPEC section 7). `run_setting` evaluates one setting (its records written at once),
+`write_run` writes the files of one or several settings (an experiment, `experiment.py`).
 """
 
 from __future__ import annotations
 
+import pickle
 import re
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from vorl_trl import __version__
-from vorl_trl.env.config import resolve_device
+from vorl_trl.env.config import ConfigError, resolve_device
 from vorl_trl.env.world import World
 from vorl_trl.evaluation.aggregate import (
     CI_METHOD,
@@ -62,51 +64,145 @@ def setting_of(cfg: EvalConfig, world: World) -> Setting:
     )
 
 
+_LOAD_ERRORS = (OSError, EOFError, KeyError, ValueError, RuntimeError, pickle.UnpicklingError)
+
+
+def _loaded_file(err: BaseException) -> str | None:
+    """The file `torch.load` (or `open`) was reading when `err` was raised, if any."""
+    name = getattr(err, "filename", None)
+    if name:
+        return str(name)
+    tb, found = err.__traceback__, None
+    while tb is not None:
+        frame = tb.tb_frame
+        if frame.f_code.co_name == "load" and "torch" in frame.f_code.co_filename:
+            f = frame.f_locals.get("f")
+            if isinstance(f, (str, Path)):
+                found = str(f)
+        tb = tb.tb_next
+    return found
+
+
+def _build(group: str, build_fn, option: Any, context: dict[str, Any]) -> Any:
+    """build_fn(option, context), with a loading failure (missing or corrupt checkpoint, ...)
+    turned into a one-line ConfigError that names the file and what is wrong."""
+    try:
+        return build_fn(option, context)
+    except ConfigError:
+        raise
+    except _LOAD_ERRORS as err:
+        what = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        if isinstance(err, FileNotFoundError):
+            what = "no such file"
+        path = _loaded_file(err)
+        where = f"checkpoint {path}: " if path else ""
+        raise ConfigError(
+            f"{group}={option.name}: cannot build it: {where}{what} ({type(err).__name__})"
+        ) from err
+
+
 def prepare(cfg: EvalConfig) -> tuple[World, Any, Any]:
-    """Validate everything and build (world, allocator, executor); ConfigError on bad input."""
+    """Validate everything and build (world, allocator, executor); ConfigError on bad input
+    (a missing or corrupt checkpoint included)."""
+    executor, allocator = check(cfg)
+    world = World(cfg.env, batch_size=cfg.runs, seed=cfg.seed, device=resolve_device(cfg.device))
+    return world, allocator, executor
+
+
+def check(cfg: EvalConfig) -> tuple[Any, Any]:
+    """Validate `cfg` and build its (executor, allocator): everything that can fail on bad input
+    before a world is made. ConfigError (one line) on the first problem."""
     cfg.validate()
     device: torch.device = resolve_device(cfg.device)
     context = {"seed": cfg.seed, "device": device, "env": cfg.env, "gate": cfg.gate}
-    executor = build_executor(cfg.executor, context)
-    allocator = build_allocator(
-        cfg.allocator, {**context, "reassign_every": cfg.env.reassign_every}
+    executor = _build("executor", build_executor, cfg.executor, context)
+    allocator = _build(
+        "allocator",
+        build_allocator,
+        cfg.allocator,
+        {**context, "reassign_every": cfg.env.reassign_every},
     )
-    world = World(cfg.env, batch_size=cfg.runs, seed=cfg.seed, device=device)
-    return world, allocator, executor
+    return executor, allocator
+
+
+@dataclass
+class SettingOutput:
+    """What one evaluated setting contributes to its run directory."""
+
+    setting: Setting
+    row: dict[str, Any]  # its results.csv row
+    entry: dict[str, Any]  # its metrics.json entry (aggregates, per-episode metrics)
+    records: list[Path] = field(default_factory=list)  # its SPEC 7 episode files
+
+
+def run_setting(
+    cfg: EvalConfig, out_dir: str | Path, progress: bool | None = None
+) -> SettingOutput:
+    """Validate, roll out the `cfg.runs` worlds as one batch and write the setting's episode
+    records; the rest (metrics.json, results.csv) is written by `write_run`."""
+    world, allocator, executor = prepare(cfg)
+    show = cfg.progress if progress is None else progress
+    result = rollout(world, allocator, executor, record=cfg.record, progress=show)
+    return summarize_setting(cfg, setting_of(cfg, world), result, Path(out_dir))
+
+
+def summarize_setting(
+    cfg: EvalConfig, setting: Setting, result: RolloutResult, out_dir: Path
+) -> SettingOutput:
+    """Aggregate a rollout and write its episode records."""
+    episodes = episode_metrics(result)
+    agg = aggregate(episodes)
+    row = results_row(setting, agg, result)
+    records = [
+        write_episode(episode_path(out_dir, setting.setting, k), arrays, episodes[k])
+        for k, arrays in enumerate(result.records)
+    ]
+    entry = {
+        "setting": asdict(setting),
+        "seed": cfg.seed,
+        "t_max": int(cfg.env.t_max),
+        "aggregate": agg,
+        "planner_share_pooled": row["planner_share"],
+        "wall_s": result.wall_s,
+        "step_wall_s": result.step_wall.tolist(),
+        "episodes": episodes,
+    }
+    return SettingOutput(setting, row, entry, records)
+
+
+def write_run(out_dir: str | Path, outputs: list[SettingOutput]) -> Path:
+    """metrics.json, then results.csv (one row per setting, written once and atomically, so a
+    run killed half-way leaves none) and version.txt. Returns the results.csv path."""
+    out_dir = Path(out_dir)
+    write_json(out_dir / "metrics.json", {
+        "version": __version__,
+        "ci_method": CI_METHOD,
+        "settings": {o.setting.setting: o.entry for o in outputs},
+    })  # fmt: skip
+    path = write_results_csv(out_dir / "results.csv", [o.row for o in outputs])
+    write_version(out_dir)
+    return path
+
+
+def write_version(out_dir: str | Path) -> None:
+    (Path(out_dir) / "version.txt").write_text(
+        f"vorl-trl {__version__}\ntorch {torch.__version__}\n"
+    )
 
 
 def write_outputs(
     out_dir: Path, setting: Setting, result: RolloutResult, cfg: EvalConfig
 ) -> dict[str, Any]:
-    """Write records, metrics.json, results.csv and version.txt; returns the results.csv row."""
-    episodes = episode_metrics(result)
-    agg = aggregate(episodes)
-    row = results_row(setting, agg, result)
-    for k, arrays in enumerate(result.records):
-        write_episode(episode_path(out_dir, setting.setting, k), arrays, episodes[k])
-    write_json(out_dir / "metrics.json", {
-        "version": __version__,
-        "ci_method": CI_METHOD,
-        "settings": {setting.setting: {
-            "setting": asdict(setting),
-            "seed": cfg.seed,
-            "t_max": int(cfg.env.t_max),
-            "aggregate": agg,
-            "planner_share_pooled": row["planner_share"],
-            "wall_s": result.wall_s,
-            "step_wall_s": result.step_wall.tolist(),
-            "episodes": episodes,
-        }},
-    })  # fmt: skip
-    write_results_csv(out_dir / "results.csv", [row])
-    (out_dir / "version.txt").write_text(f"vorl-trl {__version__}\ntorch {torch.__version__}\n")
-    return row
+    """Write records, metrics.json, results.csv and version.txt of one setting; its row."""
+    out = summarize_setting(cfg, setting, result, Path(out_dir))
+    write_run(out_dir, [out])
+    return out.row
 
 
 def evaluate(cfg: EvalConfig, out_dir: str | Path) -> dict[str, Any]:
     """Validate, roll out the `cfg.runs` worlds as one batch, write the files; the results row."""
-    world, allocator, executor = prepare(cfg)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    result = rollout(world, allocator, executor, record=cfg.record, progress=cfg.progress)
-    return write_outputs(out_dir, setting_of(cfg, world), result, cfg)
+    out = run_setting(cfg, out_dir)
+    write_run(out_dir, [out])
+    return out.row

@@ -1,0 +1,343 @@
+"""Experiments: several settings evaluated in one process, one batched rollout each.
+
+An `ExperimentConfig` (conf/experiment/<name>.yaml) names axes of levels; `expand` turns their
+product into `SettingSpec`s (labels, Hydra overrides, the paper's row keys). The CLI composes one
+`EvalConfig` per spec (the only Hydra-aware step) and hands them to `run_experiment`, which checks
+them all before any rollout (an executor that is not registered, a missing checkpoint, two
+settings that are the same), evaluates them in order, and writes into the run directory:
+
+- `results.csv` (one row per setting, written once at the end, atomically; while the run goes on
+  `results.partial.csv` holds the rows done so far), `metrics.json`, `version.txt`;
+- `experiment.json` (the experiment and each setting's labels, overrides and paper keys), from
+  which `tables.py` and `plots.py` build `table.md`, `table.tex` and the PNG plots;
+- `episodes/<setting>/episode_<k>.npz` (record=K) and `.gif` (animate=K);
+- `tensorboard/` event files with eval/<setting>/... scalars (tensorboard=true).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from vorl_trl.env.config import ConfigError
+from vorl_trl.evaluation.config import EvalConfig, ExperimentConfig
+from vorl_trl.evaluation.runner import (
+    SettingOutput,
+    check,
+    run_setting,
+    setting_of,
+    write_run,
+    write_version,
+)
+
+PLOT_KINDS = ("bars", "curves", "coverage")
+EXPERIMENT_FILE = "experiment.json"
+PARTIAL_RESULTS = "results.partial.csv"
+
+
+@dataclass
+class SettingSpec:
+    """One setting of an experiment: a level of every axis."""
+
+    labels: dict[str, str] = field(default_factory=dict)  # axis -> level label
+    values: dict[str, float | None] = field(default_factory=dict)  # axis -> level value
+    paper: dict[str, str] = field(default_factory=dict)  # reference CSV column -> value
+    overrides: list[str] = field(default_factory=list)  # Hydra overrides, axis order
+
+    def describe(self) -> str:
+        return ", ".join(f"{axis}={label}" for axis, label in self.labels.items()) or "the setting"
+
+
+def expand(exp: ExperimentConfig) -> list[SettingSpec]:
+    """The product of the axes, in axis order (the last axis varies fastest), restricted to
+    `exp.select`; one empty spec when there are no axes."""
+    axes = [(axis.name, axis.levels) for axis in exp.axes]
+    specs = []
+    for combo in itertools.product(*(levels for _, levels in axes)):
+        spec = SettingSpec()
+        for (axis, _), level in zip(axes, combo, strict=True):
+            spec.labels[axis] = level.label
+            spec.values[axis] = level.value
+            spec.paper.update({str(k): str(v) for k, v in level.paper.items()})
+            spec.overrides.extend(level.overrides)
+        specs.append(spec)
+    keep = selection(exp)
+    return [s for s in specs if all(s.labels[a] in labels for a, labels in keep.items())]
+
+
+def selection(exp: ExperimentConfig) -> dict[str, set[str]]:
+    """axis -> the levels `exp.select` keeps on it (axes without a selected level are absent);
+    ConfigError for an entry that names no level."""
+    keep: dict[str, set[str]] = {}
+    for entry in exp.select:
+        axis_name, _, label = entry.partition("=")
+        found = False
+        for axis in exp.axes:
+            labels = [lv.label for lv in axis.levels]
+            if (label and axis.name == axis_name and label in labels) or entry in labels:
+                keep.setdefault(axis.name, set()).add(
+                    label if label and axis.name == axis_name else entry
+                )
+                found = True
+        if not found:
+            every = "; ".join(
+                f"{a.name}: {', '.join(lv.label for lv in a.levels)}" for a in exp.axes
+            )
+            raise ConfigError(f"experiment.select: {entry!r} is no level of an axis ({every})")
+    return keep
+
+
+def check_experiment(exp: ExperimentConfig) -> None:
+    """ConfigError (one line) on a field of the experiment that cannot work."""
+    from vorl_trl.evaluation.tables import METRICS, load_reference
+
+    if not exp.scale > 0:
+        raise ConfigError(f"experiment.scale must be > 0, got {exp.scale}")
+    axes = {axis.name: axis.levels for axis in exp.axes}
+    if len(axes) != len(exp.axes):
+        raise ConfigError(f"experiment axes repeat a name: {[a.name for a in exp.axes]}")
+    for axis, levels in axes.items():
+        if not levels:
+            raise ConfigError(f"experiment axis {axis!r} has no levels")
+        labels = [lv.label for lv in levels]
+        if len(set(labels)) != len(labels):
+            raise ConfigError(f"experiment axis {axis!r} repeats a label: {labels}")
+    selection(exp)
+    unknown = [m for m in exp.metrics if m not in METRICS]
+    for plot in exp.plots:
+        unknown += [m for m in plot.metrics if m not in METRICS]
+        if plot.kind not in PLOT_KINDS:
+            raise ConfigError(
+                f"plot {plot.name!r}: kind must be one of {PLOT_KINDS}, got {plot.kind!r}"
+            )
+        if plot.band not in ("ci95", "std"):
+            raise ConfigError(f"plot {plot.name!r}: band must be ci95 or std, got {plot.band!r}")
+        for role in ("x", "series", "facet"):
+            axis = getattr(plot, role)
+            if axis is not None and axis not in axes:
+                raise ConfigError(
+                    f"plot {plot.name!r}: {role}={axis!r} is not an axis; axes: {', '.join(axes)}"
+                )
+        if plot.kind == "curves":
+            if plot.x is None:
+                raise ConfigError(
+                    f"plot {plot.name!r}: a curves plot needs x (an axis with values)"
+                )
+            if any(lv.value is None for lv in axes[plot.x]):
+                raise ConfigError(
+                    f"plot {plot.name!r}: every level of axis {plot.x!r} needs a value"
+                )
+    if unknown:
+        raise ConfigError(f"unknown metric {unknown[0]!r}; metrics: {', '.join(METRICS)}")
+    if exp.reference is not None:
+        reference = load_reference(exp.reference)  # ConfigError when missing
+        columns = set(reference[0]) if reference else set()
+        for spec in expand(exp):
+            missing = sorted(set(spec.paper) - columns)
+            if missing:
+                raise ConfigError(
+                    f"{spec.describe()}: paper key {missing[0]!r} is not a column of {exp.reference}"
+                )
+
+
+def apply_scale(cfg: EvalConfig, scale: float) -> EvalConfig:
+    """Shrink (or grow) the world of `cfg` in place: map sides x scale (at least 8), dynamic
+    obstacles x scale^2 rounded up (the same density per cell); robots and T_max rule unchanged
+    (T_max follows the new size unless env.max_steps is set)."""
+    if scale == 1.0:
+        return cfg
+    env = cfg.env
+    for name in ("size", "height", "width"):
+        value = getattr(env, name)
+        if value is not None:
+            setattr(env, name, max(8, round(value * scale)))
+    if env.dynamic_obstacles > 0:
+        env.dynamic_obstacles = max(1, math.ceil(env.dynamic_obstacles * scale * scale - 1e-9))
+    return cfg
+
+
+def setting_name(cfg: EvalConfig) -> str:
+    """The name `setting_of` will give the setting, without building its world."""
+    from vorl_trl.env.maps import fixed_map
+
+    grid = fixed_map(cfg.env) if cfg.env.map is not None else None
+    H, W = grid.shape if grid is not None else (cfg.env.H, cfg.env.W)
+    stand_in = SimpleNamespace(
+        H=H, W=W, N=cfg.env.robots, D=cfg.env.dynamic_obstacles, B=cfg.runs, device=cfg.device
+    )
+    return setting_of(cfg, stand_in).setting
+
+
+def preflight(specs: list[SettingSpec], cfgs: list[EvalConfig]) -> list[str]:
+    """Check every setting before any rollout (validation, executor and allocator built, so a
+    missing checkpoint fails now); the settings' names. ConfigError naming the setting."""
+    names: dict[str, SettingSpec] = {}
+    for spec, cfg in zip(specs, cfgs, strict=True):
+        try:
+            check(cfg)
+            name = setting_name(cfg)
+        except ConfigError as err:
+            raise ConfigError(f"{spec.describe()}: {err}") from err
+        if name in names:
+            raise ConfigError(
+                f"{spec.describe()} and {names[name].describe()} are the same setting {name}"
+                " (a command-line override or experiment.scale merged them)"
+            )
+        names[name] = spec
+    return list(names)
+
+
+def run_experiment(
+    exp: ExperimentConfig,
+    specs: list[SettingSpec],
+    cfgs: list[EvalConfig],
+    out_dir: str | Path,
+    log: Callable[[str], None] | None = None,
+    configs: list[str] | None = None,
+) -> list[SettingOutput]:
+    """Evaluate every setting in order and write the run directory (see the module docstring).
+    `cfgs[i]` is the composed config of `specs[i]` (`configs[i]` its resolved YAML, written as
+    configs/<setting>.yaml); the first config's progress, animate and tensorboard fields apply
+    to the run."""
+    if len(specs) != len(cfgs) or not cfgs:
+        raise ConfigError("an experiment needs one config per setting, and at least one")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if exp.name is not None:
+        check_experiment(exp)
+    names = preflight(specs, cfgs)
+    first = cfgs[0]
+    write_version(out_dir)
+    if exp.name is not None:
+        write_experiment_json(out_dir, exp, specs, names)
+    for name, text in zip(names, configs or [], strict=False):
+        path = out_dir / "configs" / f"{name}.yaml"
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(text)
+
+    outputs: list[SettingOutput] = []
+    bar = tqdm(
+        total=len(cfgs),
+        unit="setting",
+        desc=exp.name or "settings",
+        file=sys.stderr,
+        disable=not (first.progress and len(cfgs) > 1 and sys.stderr.isatty()),
+    )
+    start = time.perf_counter()
+    for spec, cfg, name in zip(specs, cfgs, names, strict=True):
+        bar.set_postfix_str(name, refresh=True)
+        try:
+            out = run_setting(cfg, out_dir)
+        except ConfigError as err:
+            raise ConfigError(f"{spec.describe()}: {err}") from err
+        outputs.append(out)
+        _write_partial(out_dir, outputs)
+        bar.update(1)
+        if log is not None:
+            row = out.row
+            log(
+                f"[{len(outputs)}/{len(cfgs)}] {row['setting']} runs={row['runs']} "
+                f"sr={row['sr_mean']:.3f} el_all={row['el_all_mean']:.1f} wall={row['wall_s']:.1f}s"
+            )
+    bar.close()
+    write_run(out_dir, outputs)
+    (out_dir / PARTIAL_RESULTS).unlink(missing_ok=True)
+    if first.animate:
+        _animate(out_dir, outputs, first.animate)
+    if exp.name is not None:
+        from vorl_trl.evaluation.plots import render_plots
+        from vorl_trl.evaluation.tables import render_tables
+
+        written = render_tables(out_dir) + render_plots(out_dir)
+        if log is not None:
+            log(f"{exp.name}: {len(outputs)} settings in {time.perf_counter() - start:.1f}s; "
+                f"wrote {', '.join(p.name for p in written)}")  # fmt: skip
+    if first.tensorboard:
+        write_tensorboard(out_dir / "tensorboard", outputs)
+    return outputs
+
+
+def write_experiment_json(
+    out_dir: Path, exp: ExperimentConfig, specs: list[SettingSpec], names: list[str]
+) -> Path:
+    """The experiment (axes as label lists) and, per setting, its name, labels and overrides."""
+    from vorl_trl.evaluation.aggregate import write_json
+
+    doc = {
+        "name": exp.name,
+        "title": exp.title,
+        "axes": {axis.name: [lv.label for lv in axis.levels] for axis in exp.axes},
+        "metrics": list(exp.metrics),
+        "reference": exp.reference,
+        "plots": [asdict(p) for p in exp.plots],
+        "scale": exp.scale,
+        "params": dict(exp.params),
+        "note": exp.note,
+        "settings": [{"setting": n, **asdict(s)} for n, s in zip(names, specs, strict=True)],
+    }
+    return write_json(out_dir / EXPERIMENT_FILE, doc)
+
+
+def read_experiment_json(run_dir: str | Path) -> dict[str, Any]:
+    return json.loads((Path(run_dir) / EXPERIMENT_FILE).read_text())
+
+
+def _write_partial(out_dir: Path, outputs: list[SettingOutput]) -> None:
+    from vorl_trl.evaluation.aggregate import write_results_csv
+
+    write_results_csv(out_dir / PARTIAL_RESULTS, [o.row for o in outputs])
+
+
+def _animate(out_dir: Path, outputs: list[SettingOutput], count: int) -> None:
+    from vorl_trl.evaluation.animate import animate_episode
+
+    for out in outputs:
+        for path in out.records[:count]:
+            animate_episode(path, path.with_suffix(".gif"))
+
+
+def coverage_matrix(episodes: list[dict[str, Any]], length: int | None = None) -> np.ndarray:
+    """[runs, T] coverage of each episode at t = 0..T-1, an ended episode held at its last value
+    (T = the longest episode + 1 unless given)."""
+    curves = [np.asarray(e["coverage"], dtype=np.float64) for e in episodes]
+    T = length or max(len(c) for c in curves)
+    out = np.empty((len(curves), T))
+    for i, c in enumerate(curves):
+        n = min(len(c), T)
+        out[i, :n] = c[:n]
+        out[i, n:] = c[n - 1]
+    return out
+
+
+def write_tensorboard(log_dir: Path, outputs: list[SettingOutput]) -> Path:
+    """eval/<setting>/<metric> scalars (step 0) and eval/<setting>/coverage (mean over the runs,
+    step = t), in TensorBoard event files under `log_dir`."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    keys = {"sr": "success", "el_success": "el_success", "el_all": "el_all", "overlap": "overlap",
+            "collisions": "collisions", "blocked": "blocked", "recoveries": "recoveries",
+            "switches": "switches", "final_coverage": "final_coverage"}  # fmt: skip
+    with SummaryWriter(log_dir=str(log_dir)) as writer:
+        for out in outputs:
+            name, agg = out.setting.setting, out.entry["aggregate"]
+            for tag, key in keys.items():
+                value = agg[key]["mean"]
+                if value is not None and not math.isnan(value):
+                    writer.add_scalar(f"eval/{name}/{tag}", value, 0)
+            writer.add_scalar(f"eval/{name}/planner_share", out.row["planner_share"], 0)
+            writer.add_scalar(f"eval/{name}/wall_s", out.row["wall_s"], 0)
+            curve = coverage_matrix(out.entry["episodes"]).mean(0)
+            for t, value in enumerate(curve.tolist()):
+                writer.add_scalar(f"eval/{name}/coverage", value, t)
+    return log_dir
