@@ -200,9 +200,9 @@ def write_outputs(
 
 
 def evaluate(cfg: EvalConfig, out_dir: str | Path) -> dict[str, Any]:
-    """Validate, roll out the `cfg.runs` worlds as one batch, write the files; the results row."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    out = run_setting(cfg, out_dir)
-    write_run(out_dir, [out])
-    return out.row
+    """Validate, roll out the `cfg.runs` worlds as one batch, write the files (GIFs and
+    TensorBoard scalars too when cfg asks); the results row."""
+    from vorl_trl.evaluation.config import ExperimentConfig
+    from vorl_trl.evaluation.experiment import SettingSpec, run_experiment
+
+    return run_experiment(ExperimentConfig(), [SettingSpec()], [cfg], out_dir)[0].row

@@ -1,0 +1,206 @@
+"""`vorl-eval +experiment=NAME` end to end on shrunken worlds, sweeps with `vorl-report`, and
+one-line failures (unknown preset, an option a preset needs, a bad checkpoint)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from vorl_trl.cli import evaluate as cli
+from vorl_trl.cli import report as report_cli
+from vorl_trl.evaluation.components import allocator_registry, executor_registry
+from vorl_trl.evaluation.experiment import expand
+
+REPO = Path(__file__).resolve().parents[2]
+CONF = REPO / "conf"
+ASSETS = REPO / "vorl_trl" / "assets"
+SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=20", "progress=false"]
+# preset -> (settings, files besides results.csv, a paper figure its table must show)
+PRESETS = {
+    "table1": (24, ["table.md", "table.tex", "table1.png"], "0.91 ± 0.07"),
+    "table2": (4, ["table.md", "table.tex", "table2.png"], "0.69 ± 0.05"),
+    "ablation_coupling": (4, ["table.md", "table.tex", "ablation_coupling.png"], None),
+    "allocator_scaling": (20, ["table.md", "table.tex", "allocator_scaling.png"], "42.2"),
+    "factory": (2, ["table.md", "table.tex", "factory_coverage.png"], None),
+}
+# executors that load the shipped reactive policy, and the file
+NEEDS_POLICY = {"rl", "hybrid", "rule"}
+
+
+def _main(monkeypatch, capsys, *argv: str) -> tuple[int, str, str]:
+    """Run `vorl-eval argv` in this process; (exit code, stdout, stderr)."""
+    monkeypatch.setattr(sys, "argv", ["vorl-eval", *argv])
+    code = 0
+    try:
+        cli.main()
+    except SystemExit as exc:
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _preset_settings(name: str):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        try:
+            cfg = compose("eval", overrides=[f"+experiment={name}"])
+        except Exception as err:  # a group option the preset's defaults name is missing
+            return None, str(err).splitlines()[0]
+    return OmegaConf.to_object(cfg), None
+
+
+def _missing_for(name: str) -> str | None:
+    """Why preset `name` cannot run in this checkout (an option or checkpoint not there yet),
+    None when everything it needs exists."""
+    cfg, err = _preset_settings(name)
+    if cfg is None:
+        return err
+    registries = {"executor": executor_registry(), "allocator": allocator_registry()}
+    wanted = {("executor", cfg.executor.name), ("allocator", cfg.allocator.name)}
+    warm = cfg.gate.name in ("warm_static", "warm_adapt")
+    for spec in expand(cfg.experiment):
+        for ov in spec.overrides:
+            key, _, value = ov.partition("=")
+            if key in registries:
+                wanted.add((key, value))
+            warm |= key == "gate" and value in ("warm_static", "warm_adapt")
+    for group, option in sorted(wanted):
+        if not (CONF / group / f"{option}.yaml").is_file() or option not in registries[group]:
+            return f"{group}={option} is not available yet"
+    if any(g == "executor" and o in NEEDS_POLICY for g, o in wanted):
+        if not (ASSETS / "rl_policy.pt").is_file():
+            return "the shipped policy vorl_trl/assets/rl_policy.pt is not there yet"
+        if warm and not (ASSETS / "gate_warm.pt").is_file():
+            return "the shipped warm gate vorl_trl/assets/gate_warm.pt is not there yet"
+    return None
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_experiment__smoke_preset_writes_rows_tables_plots_and_configs(
+    monkeypatch, capsys, tmp_path
+):
+    code, out, err = _main(monkeypatch, capsys, "+experiment=smoke", "runs=2", "env.max_steps=15",
+                           "progress=false", f"hydra.run.dir={tmp_path}")  # fmt: skip
+    assert code == 0, err
+    rows = _rows(tmp_path / "results.csv")
+    assert [(r["robots"], r["dynamic_obstacles"], r["runs"]) for r in rows] == [
+        ("2", "2", "2"), ("3", "2", "2"), ("2", "6", "2"), ("3", "6", "2"),
+    ]  # fmt: skip
+    for name in ("table.md", "table.tex", "curves.png", "bars.png", "coverage.png", "experiment.json",
+                 "metrics.json", "config.yaml", "version.txt"):  # fmt: skip
+        assert (tmp_path / name).is_file(), name
+    assert sorted(p.stem for p in (tmp_path / "configs").iterdir()) == sorted(
+        r["setting"] for r in rows
+    )
+    assert "[4/4]" in out and "smoke: 4 settings" in out
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_experiment__preset_runs_end_to_end_on_small_worlds(monkeypatch, capsys, tmp_path, name):
+    missing = _missing_for(name)
+    if missing:
+        pytest.skip(f"+experiment={name}: {missing}")
+    settings, files, paper = PRESETS[name]
+    code, out, err = _main(
+        monkeypatch, capsys, f"+experiment={name}", *SMALL, f"hydra.run.dir={tmp_path}"
+    )
+    assert code == 0, err
+    rows = _rows(tmp_path / "results.csv")
+    assert len(rows) == settings and len({r["setting"] for r in rows}) == settings
+    assert all(r["runs"] == "2" for r in rows)
+    for f in files:
+        assert (tmp_path / f).is_file(), f
+    table = (tmp_path / "table.md").read_text()
+    assert "Scaled worlds" in table
+    if paper is not None:
+        assert paper in table
+
+
+def test_experiment__unknown_preset_lists_the_valid_ones(monkeypatch, capsys):
+    code, _, err = _main(monkeypatch, capsys, "+experiment=tabel1")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "experiment=tabel1 is not an option" in err and "table1" in err and "factory" in err
+
+
+def test_experiment__a_missing_option_fails_at_start_up_naming_the_setting(
+    monkeypatch, capsys, tmp_path
+):
+    code, _, err = _main(monkeypatch, capsys, "+experiment=allocator_scaling", *SMALL,
+                         "experiment.params.baseline_executor=nosuch", f"hydra.run.dir={tmp_path}")  # fmt: skip
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("vorl-eval: error: allocator=greedy, N=4: ") and "is not an option" in err
+    assert not (tmp_path / "results.csv").exists() and not (tmp_path / "episodes").exists()
+
+
+def test_experiment__select_of_an_unknown_level_fails_listing_the_levels(monkeypatch, capsys):
+    code, _, err = _main(monkeypatch, capsys, "+experiment=smoke", "experiment.select=[9]")
+    assert code == 2 and "'9' is no level" in err and "D: 2, 6" in err
+
+
+@pytest.mark.parametrize("content", [None, b"not a checkpoint"])
+def test_evaluate__missing_or_corrupt_checkpoint_names_the_file(
+    monkeypatch, capsys, tmp_path, content
+):
+    if "rl" not in executor_registry() or not (CONF / "executor" / "rl.yaml").is_file():
+        pytest.skip("executor=rl is not available yet")
+    ckpt = tmp_path / "policy.pt"
+    if content is not None:
+        ckpt.write_bytes(content)
+    code, _, err = _main(monkeypatch, capsys, "env=tiny", "runs=1", "executor=rl",
+                         f"executor.checkpoint={ckpt}", f"hydra.run.dir={tmp_path / 'run'}")  # fmt: skip
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("vorl-eval: error: executor=rl: ") and str(ckpt) in err
+    assert ("no such file" in err) == (content is None)
+
+
+SWEEP = ["env=tiny", "runs=2", "env.max_steps=15", "progress=false", "env.dynamic_obstacles=1,3"]
+
+
+def _check_summary(sweep: Path, capsys, monkeypatch) -> None:
+    (sweep / "2" / ".hydra").mkdir(parents=True)  # a job that wrote nothing (yet)
+    monkeypatch.setattr(sys, "argv", ["vorl-report", str(sweep)])
+    report_cli.main()
+    assert "3 jobs, 2 result rows, 1 missing" in capsys.readouterr().out
+    rows = _rows(sweep / "summary.csv")
+    assert [(r["job"], r["status"], r["dynamic_obstacles"]) for r in rows] == [
+        ("0", "ok", "1"), ("1", "ok", "3"), ("2", "missing", ""),
+    ]  # fmt: skip
+    assert rows[0]["overrides"].startswith("env=tiny runs=2 env.max_steps=15")
+    assert rows[1]["overrides"].endswith("env.dynamic_obstacles=3")
+    md = (sweep / "summary.md").read_text()
+    assert "| 1 | " in md and "s12_n2_d3_nearest_random" in md and "(missing)" in md
+
+
+def test_sweep__two_jobs_summarised_by_vorl_report(monkeypatch, capsys, tmp_path):
+    sweep = tmp_path / "sweep"
+    code, _, err = _main(monkeypatch, capsys, "-m", *SWEEP, f"hydra.sweep.dir={sweep}")
+    assert code == 0, err
+    _check_summary(sweep, capsys, monkeypatch)
+
+
+@pytest.mark.slow
+def test_sweep__joblib_launcher_runs_the_jobs_in_parallel(monkeypatch, capsys, tmp_path):
+    sweep = tmp_path / "sweep"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    cmd = [sys.executable, "-m", "vorl_trl.cli.evaluate", "-m", "hydra/launcher=joblib",
+           "hydra.launcher.n_jobs=2", *SWEEP, f"hydra.sweep.dir={sweep}"]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "Joblib.Parallel" in proc.stdout + proc.stderr
+    _check_summary(sweep, capsys, monkeypatch)
+
+
+def test_report__an_empty_dir_fails_with_one_line(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        report_cli.main([str(tmp_path)])
+    assert exc.value.code == 2 and "holds no job" in capsys.readouterr().err
