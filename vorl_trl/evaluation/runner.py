@@ -92,10 +92,10 @@ def _build(group: str, build_fn, option: Any, context: dict[str, Any]) -> Any:
         raise
     except _LOAD_ERRORS as err:
         what = (str(err).strip().splitlines() or [type(err).__name__])[0]
-        if isinstance(err, FileNotFoundError):
+        if isinstance(err, FileNotFoundError) and getattr(err, "filename", None):
             what = "no such file"
         path = _loaded_file(err)
-        where = f"checkpoint {path}: " if path else ""
+        where = f"checkpoint {path}: " if path and path not in what else ""
         raise ConfigError(
             f"{group}={option.name}: cannot build it: {where}{what} ({type(err).__name__})"
         ) from err
