@@ -56,7 +56,11 @@ class SettingSpec:
     overrides: list[str] = field(default_factory=list)  # Hydra overrides, axis order
 
     def describe(self) -> str:
-        return ", ".join(f"{axis}={label}" for axis, label in self.labels.items()) or "the setting"
+        return ", ".join(f"{axis}={label}" for axis, label in self.labels.items())
+
+    def where(self, err: BaseException) -> str:
+        """`err`'s message prefixed with the setting (when there are axes)."""
+        return f"{self.describe()}: {err}" if self.labels else str(err)
 
 
 def expand(exp: ExperimentConfig) -> list[SettingSpec]:
@@ -188,7 +192,7 @@ def preflight(specs: list[SettingSpec], cfgs: list[EvalConfig]) -> list[str]:
             check(cfg)
             name = setting_name(cfg)
         except ConfigError as err:
-            raise ConfigError(f"{spec.describe()}: {err}") from err
+            raise ConfigError(spec.where(err)) from err
         if name in names:
             raise ConfigError(
                 f"{spec.describe()} and {names[name].describe()} are the same setting {name}"
@@ -240,7 +244,7 @@ def run_experiment(
         try:
             out = run_setting(cfg, out_dir)
         except ConfigError as err:
-            raise ConfigError(f"{spec.describe()}: {err}") from err
+            raise ConfigError(spec.where(err)) from err
         outputs.append(out)
         _write_partial(out_dir, outputs)
         bar.update(1)

@@ -67,20 +67,42 @@ def setting_of(cfg: EvalConfig, world: World) -> Setting:
 _LOAD_ERRORS = (OSError, EOFError, KeyError, ValueError, RuntimeError, pickle.UnpicklingError)
 
 
+_FILE_LOCALS = ("f", "path", "checkpoint", "ckpt_path", "file")
+_UNREADABLE = "not a readable torch checkpoint (corrupt, or another kind of file)"
+
+
 def _loaded_file(err: BaseException) -> str | None:
-    """The file `torch.load` (or `open`) was reading when `err` was raised, if any."""
+    """The file being read when `err` was raised: its `filename`, else the innermost frame's
+    local `f`/`path`/`checkpoint`/... naming a file (torch.load's `f`, a loader's `path`)."""
     name = getattr(err, "filename", None)
     if name:
         return str(name)
     tb, found = err.__traceback__, None
     while tb is not None:
-        frame = tb.tb_frame
-        if frame.f_code.co_name == "load" and "torch" in frame.f_code.co_filename:
-            f = frame.f_locals.get("f")
-            if isinstance(f, (str, Path)):
-                found = str(f)
+        local = tb.tb_frame.f_locals
+        for key in _FILE_LOCALS:
+            value = local.get(key)
+            if isinstance(value, (str, Path)) and Path(value).suffix:
+                found = str(value)
         tb = tb.tb_next
     return found
+
+
+def _what(err: BaseException) -> str:
+    """One line saying what is wrong with the file."""
+    if isinstance(err, FileNotFoundError) and getattr(err, "filename", None):
+        return "no such file"
+    if isinstance(err, KeyError):
+        return f"has no entry {err.args[0]!r}" if err.args else "lacks an entry"
+    what = (str(err).strip().splitlines() or [type(err).__name__])[0]
+    what = re.sub(
+        r"(Weights only load failed|PytorchStreamReader failed|invalid load key).*",
+        _UNREADABLE,
+        what,
+    )
+    if isinstance(err, pickle.UnpicklingError) and _UNREADABLE not in what:
+        what = _UNREADABLE
+    return what
 
 
 def _build(group: str, build_fn, option: Any, context: dict[str, Any]) -> Any:
@@ -91,10 +113,7 @@ def _build(group: str, build_fn, option: Any, context: dict[str, Any]) -> Any:
     except ConfigError:
         raise
     except _LOAD_ERRORS as err:
-        what = (str(err).strip().splitlines() or [type(err).__name__])[0]
-        if isinstance(err, FileNotFoundError) and getattr(err, "filename", None):
-            what = "no such file"
-        path = _loaded_file(err)
+        what, path = _what(err), _loaded_file(err)
         where = f"checkpoint {path}: " if path and path not in what else ""
         raise ConfigError(
             f"{group}={option.name}: cannot build it: {where}{what} ({type(err).__name__})"
