@@ -21,7 +21,7 @@ from vorl_trl.evaluation.experiment import expand
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
 ASSETS = REPO / "vorl_trl" / "assets"
-SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=20", "progress=false"]
+SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=10", "progress=false"]
 # preset -> (settings, files besides results.csv, a paper figure its table must show)
 PRESETS = {
     "table1": (24, ["table.md", "table.tex", "table1.png"], "0.91 ± 0.07"),

@@ -190,11 +190,11 @@ def test_run_experiment__killed_half_way_leaves_no_results_csv(tmp_path, monkeyp
     real = experiment.run_setting
     calls = []
 
-    def dies_on_the_second(cfg, out_dir):
+    def dies_on_the_second(cfg, out_dir, **kw):
         calls.append(cfg)
         if len(calls) == 2:
             raise KeyboardInterrupt
-        return real(cfg, out_dir)
+        return real(cfg, out_dir, **kw)
 
     monkeypatch.setattr(experiment, "run_setting", dies_on_the_second)
     with pytest.raises(KeyboardInterrupt):

@@ -85,10 +85,10 @@ def _run(cfg: DictConfig) -> None:
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     exp = typed.experiment
     try:
+        check_experiment(exp)
         if exp.name is None:
-            specs, cfgs, texts = [SettingSpec()], [typed], None
+            specs, cfgs, texts = [SettingSpec()], [apply_scale(typed, exp.scale)], None
         else:
-            check_experiment(exp)
             specs, cfgs, texts = compose_settings(exp)
         log = (lambda line: print(f"{PROG}: {line}", flush=True)) if exp.name else None
         outputs = run_experiment(exp, specs, cfgs, out_dir, log=log, configs=texts)

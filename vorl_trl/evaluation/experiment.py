@@ -183,13 +183,17 @@ def setting_name(cfg: EvalConfig) -> str:
     return setting_of(cfg, stand_in).setting
 
 
-def preflight(specs: list[SettingSpec], cfgs: list[EvalConfig]) -> list[str]:
+def preflight(
+    specs: list[SettingSpec], cfgs: list[EvalConfig]
+) -> tuple[list[str], list[tuple[Any, Any]]]:
     """Check every setting before any rollout (validation, executor and allocator built, so a
-    missing checkpoint fails now); the settings' names. ConfigError naming the setting."""
+    missing checkpoint fails now); the settings' names and their (executor, allocator).
+    ConfigError naming the setting."""
     names: dict[str, SettingSpec] = {}
+    built = []
     for spec, cfg in zip(specs, cfgs, strict=True):
         try:
-            check(cfg)
+            built.append(check(cfg))
             name = setting_name(cfg)
         except ConfigError as err:
             raise ConfigError(spec.where(err)) from err
@@ -199,7 +203,7 @@ def preflight(specs: list[SettingSpec], cfgs: list[EvalConfig]) -> list[str]:
                 " (a command-line override or experiment.scale merged them)"
             )
         names[name] = spec
-    return list(names)
+    return list(names), built
 
 
 def run_experiment(
@@ -220,7 +224,7 @@ def run_experiment(
     out_dir.mkdir(parents=True, exist_ok=True)
     if exp.name is not None:
         check_experiment(exp)
-    names = preflight(specs, cfgs)
+    names, built = preflight(specs, cfgs)
     first = cfgs[0]
     write_version(out_dir)
     if exp.name is not None:
@@ -239,10 +243,11 @@ def run_experiment(
         disable=not (first.progress and len(cfgs) > 1 and sys.stderr.isatty()),
     )
     start = time.perf_counter()
-    for spec, cfg, name in zip(specs, cfgs, names, strict=True):
+    for i, (spec, cfg, name) in enumerate(zip(specs, cfgs, names, strict=True)):
         bar.set_postfix_str(name, refresh=True)
+        components, built[i] = built[i], None  # its rollout state is freed with the setting
         try:
-            out = run_setting(cfg, out_dir)
+            out = run_setting(cfg, out_dir, built=components)
         except ConfigError as err:
             raise ConfigError(spec.where(err)) from err
         outputs.append(out)

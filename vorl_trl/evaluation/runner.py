@@ -120,10 +120,10 @@ def _build(group: str, build_fn, option: Any, context: dict[str, Any]) -> Any:
         ) from err
 
 
-def prepare(cfg: EvalConfig) -> tuple[World, Any, Any]:
+def prepare(cfg: EvalConfig, built: tuple[Any, Any] | None = None) -> tuple[World, Any, Any]:
     """Validate everything and build (world, allocator, executor); ConfigError on bad input
-    (a missing or corrupt checkpoint included)."""
-    executor, allocator = check(cfg)
+    (a missing or corrupt checkpoint included). `built`: (executor, allocator) from `check`."""
+    executor, allocator = built if built is not None else check(cfg)
     world = World(cfg.env, batch_size=cfg.runs, seed=cfg.seed, device=resolve_device(cfg.device))
     return world, allocator, executor
 
@@ -155,11 +155,15 @@ class SettingOutput:
 
 
 def run_setting(
-    cfg: EvalConfig, out_dir: str | Path, progress: bool | None = None
+    cfg: EvalConfig,
+    out_dir: str | Path,
+    progress: bool | None = None,
+    built: tuple[Any, Any] | None = None,
 ) -> SettingOutput:
     """Validate, roll out the `cfg.runs` worlds as one batch and write the setting's episode
-    records; the rest (metrics.json, results.csv) is written by `write_run`."""
-    world, allocator, executor = prepare(cfg)
+    records; the rest (metrics.json, results.csv) is written by `write_run`. `built`: the
+    (executor, allocator) `check(cfg)` returned, to skip building them again."""
+    world, allocator, executor = prepare(cfg, built)
     show = cfg.progress if progress is None else progress
     result = rollout(world, allocator, executor, record=cfg.record, progress=show)
     return summarize_setting(cfg, setting_of(cfg, world), result, Path(out_dir))
