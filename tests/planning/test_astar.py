@@ -1,0 +1,191 @@
+"""The A* planner branch: shortest-path moves on hand-made maps, infeasibility, tie-break,
+teammate avoidance, prioritized moves, and the two backends against each other."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
+from vorl_trl.planning import UNREACHABLE, bfs_reference
+from vorl_trl.planning.astar import (
+    AstarExecutor,
+    goal_distances,
+    moves_from_distances,
+    plan_step,
+    yield_to_lower,
+)
+from vorl_trl.planning.executor import EXECUTORS, PLANNER
+
+_CODE = {".": 1, "#": 2, "?": 0}
+
+
+def hand_world(rows, robots, goals, sense_radius=1):
+    """One world whose map M_t (and true map) is the ASCII `rows`."""
+    known = torch.tensor([[_CODE[ch] for ch in row] for row in rows], dtype=torch.int8)
+    H, W = known.shape
+    cfg = EnvConfig(
+        height=H,
+        width=W,
+        robots=len(robots),
+        dynamic_obstacles=0,
+        map="empty",
+        sense_radius=sense_radius,
+    )
+    world = World(cfg, 1, seed=0)
+    world.static = (known == 2).unsqueeze(0).contiguous()
+    world.known = known.unsqueeze(0).contiguous()
+    world.robot_pos = torch.tensor([robots], dtype=torch.long)
+    world.goals = torch.tensor([goals], dtype=torch.long)
+    world.t = torch.ones(1, dtype=torch.long)
+    world.done = torch.zeros(1, dtype=torch.bool)
+    world.refresh()
+    return world
+
+
+MAZE = [
+    ".....#....",
+    ".###.#.##.",
+    ".#...#..#.",
+    ".#.###..#.",
+    "?#........",  # an unknown cell off the path keeps a frontier, so the episode goes on
+]
+
+
+def test_registry__astar_is_registered():
+    assert EXECUTORS["astar"] is AstarExecutor
+
+
+def test_executor__follows_a_shortest_path_to_the_goal():
+    world = hand_world(MAZE, [(0, 0)], [(0, 9)])
+    free = (world.known[0] == 1).numpy()
+    assert not world.done.any()
+    dist = bfs_reference(free, (0, 9))
+    start = int(dist[0, 0])
+    ex = AstarExecutor()
+    for _ in range(start):
+        out = ex.act(world)
+        assert out.branch.eq(PLANNER).all() and bool(ex.last_ok.all())
+        before = tuple(world.robot_pos[0, 0].tolist())
+        world.step(out.actions)
+        after = tuple(world.robot_pos[0, 0].tolist())
+        assert dist[after] == dist[before] - 1  # every move is one cell closer
+    assert world.robot_pos[0, 0].tolist() == [0, 9]
+    actions, ok, d = plan_step(world)
+    assert actions.tolist() == [[0]] and ok.tolist() == [[True]] and d.tolist() == [[0]]
+
+
+def test_plan_step__no_path_or_no_goal_stays_with_ok_false():
+    rows = ["..#..", "..#..", "..#.."]
+    world = hand_world(rows, [(1, 0), (0, 1)], [(1, 4), (-1, -1)])
+    actions, ok, d = plan_step(world)
+    assert actions.tolist() == [[0, 0]] and ok.tolist() == [[False, False]]
+    assert d.tolist() == [[UNREACHABLE, UNREACHABLE]]
+
+
+def test_plan_step__unknown_and_occupied_cells_are_not_traversed():
+    rows = ["...", ".?.", "..."]
+    world = hand_world(rows, [(1, 0)], [(1, 2)])  # through (1,1) would be 2; around it is 4
+    _, ok, d = plan_step(world)
+    assert ok.tolist() == [[True]] and d.tolist() == [[4]]
+
+
+def test_plan_step__ties_broken_by_action_order():
+    world = hand_world(["....."] * 5, [(2, 2), (4, 4), (0, 4)], [(0, 0), (0, 0), (4, 0)])
+    actions, _, _ = plan_step(world)
+    # (2,2)->(0,0): up and left both closer -> up (1); (4,4)->(0,0): up; (0,4)->(4,0): down (2)
+    assert actions.tolist() == [[1, 1, 2]]
+    world.goals = torch.tensor([[[2, 0], [4, 0], [0, 4]]])
+    actions, _, _ = plan_step(world)
+    assert actions.tolist() == [[3, 3, 0]]  # left only, left only, already there
+
+
+def test_moves_from_distances__strictly_smaller_first_in_order():
+    d = torch.tensor(
+        [[[3, 3, 2, 2, 4], [0, 1, 1, 1, 1], [UNREACHABLE, 1, 2, 3, 4]]], dtype=torch.int32
+    )
+    actions, ok, own = moves_from_distances(d)
+    assert actions.tolist() == [[2, 0, 0]]
+    assert ok.tolist() == [[True, True, False]] and own.tolist() == [[3, 0, UNREACHABLE]]
+
+
+def test_avoid_robots__teammate_within_sense_radius_is_blocked():
+    rows = [".....", ".....", "....."]
+    # robot 0 at (1,0) to (1,2); robot 1 stands at (1,1), right in the way
+    world = hand_world(rows, [(1, 0), (1, 1)], [(1, 2), (1, 1)], sense_radius=1)
+    plain, _, d_plain = plan_step(world, avoid_robots=False)
+    avoid, ok, d_avoid = plan_step(world, avoid_robots=True)
+    assert plain[0, 0] == 4 and d_plain[0, 0] == 2  # straight through the teammate's cell
+    assert avoid[0, 0] == 1 and ok[0, 0] and d_avoid[0, 0] == 4  # around it (up first)
+    # in a corridor there is no way around: no path
+    corridor = hand_world([".....", "#####"], [(0, 0), (0, 1)], [(0, 4), (0, 1)])
+    _, ok, _ = plan_step(corridor, avoid_robots=True)
+    assert ok.tolist() == [[False, True]]
+
+
+def test_avoid_robots__far_teammates_are_ignored():
+    world = hand_world([".......", "#######"], [(0, 0), (0, 5)], [(0, 6), (0, 5)], sense_radius=1)
+    _, ok, d = plan_step(world, avoid_robots=True)
+    assert ok[0, 0] and d[0, 0] == 6  # teammate 5 cells away, beyond R_s = 1
+
+
+def test_yield_to_lower__contested_cell_goes_to_lower_index():
+    pos = torch.tensor([[[1, 1], [0, 2], [2, 2], [3, 3]]])
+    actions = torch.tensor([[4, 2, 1, 1]])  # robots 0, 1, 2 aim at (1,2); 3 at (2,3)
+    assert yield_to_lower(pos, actions, 5).tolist() == [[4, 0, 0, 1]]
+    # off-grid targets do not alias grid cells
+    edge = torch.tensor([[[0, 4], [2, 0]]])  # (0,5) would alias (1,0) on an unpadded grid
+    assert yield_to_lower(edge, torch.tensor([[4, 1]]), 5).tolist() == [[4, 1]]
+
+
+def test_executor__priority_breaks_a_same_cell_deadlock():
+    rows = ["...?", "....", "...."]  # (0,3) unknown: a frontier keeps the episode going
+    world = hand_world(rows, [(0, 1), (1, 0)], [(2, 1), (1, 2)])  # both want (1,1) first
+    blocked = AstarExecutor(priority=False)
+    info = world.step(blocked.act(world).actions)
+    assert info.blocked.tolist() == [[True, True]]
+    out = AstarExecutor().act(world)
+    assert out.actions.tolist() == [[2, 0]]
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), radius=st.sampled_from([None, 1, 2]))
+def test_goal_distances__numba_equals_torch(seed, radius):
+    gen = torch.Generator().manual_seed(seed)
+    B, N, H, W = 3, 4, 9, 10
+    free = torch.rand(B, H, W, generator=gen) > 0.3
+    pos = torch.stack(
+        (torch.randint(0, H, (B, N), generator=gen), torch.randint(0, W, (B, N), generator=gen)), -1
+    )
+    goals = torch.stack(
+        (torch.randint(0, H, (B, N), generator=gen), torch.randint(0, W, (B, N), generator=gen)), -1
+    )
+    valid = torch.rand(B, N, generator=gen) > 0.2
+    a = goal_distances(free, pos, goals, valid, radius, backend="numba")
+    b = goal_distances(free, pos, goals, valid, radius, backend="torch")
+    assert torch.equal(a[..., 0], b[..., 0])
+    closer = b[..., 1:] < b[..., :1]  # exact wherever it matters: closer than the robot
+    assert torch.equal(torch.where(closer, a[..., 1:], -1), torch.where(closer, b[..., 1:], -1))
+    assert torch.equal(moves_from_distances(a)[0], moves_from_distances(b)[0])
+
+
+def test_plan_step__done_worlds_do_nothing():
+    world = hand_world([".....", "....."], [(0, 0)], [(0, 4)])
+    world.done[:] = True
+    actions, ok, _ = plan_step(world)
+    assert actions.tolist() == [[0]] and ok.tolist() == [[False]]
+
+
+@pytest.mark.parametrize("avoid", [False, True])
+def test_executor__random_worlds_moves_are_feasible(avoid):
+    world = World(EnvConfig(size=20, robots=4, dynamic_obstacles=4), 3, seed=1)
+    alloc, ex = NearestFrontierGoals(), AstarExecutor(avoid_robots=avoid)
+    alloc.update(world)
+    for _ in range(30):
+        out = ex.act(world)
+        mask = world.action_mask().gather(2, out.actions.unsqueeze(2)).squeeze(2)
+        assert mask.all()
+        world.step(out.actions)
+        alloc.update(world)

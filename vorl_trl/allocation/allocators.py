@@ -1,0 +1,315 @@
+"""The allocators of SPEC section 3, each with its config dataclass (field `name` = registry key).
+
+All work on a `Round` (frontier lists and BFS distances d(x_i, f), see `base`); only the robots
+due in the round get a new goal, and a robot with no reachable frontier gets (-1, -1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+
+from vorl_trl.allocation.base import (
+    AllocatorConfig,
+    FrontierAllocator,
+    Round,
+    nearest_index,
+    register_allocator,
+)
+from vorl_trl.allocation.distances import window_distances
+from vorl_trl.allocation.frontiers import frontier_clusters
+from vorl_trl.allocation.scoring import (
+    best_candidate,
+    candidate_sets,
+    coupled_score,
+    fidelity_weights,
+    minmax_normalize,
+    repulsion_kernel,
+    repulsion_rows,
+    utility,
+    voronoi_partition,
+)
+from vorl_trl.env.dynamics import FREE
+from vorl_trl.env.world import World
+
+_INT_MAX = torch.iinfo(torch.int64).max
+
+
+# --------------------------------------------------------------------------- greedy
+
+
+@dataclass
+class GreedyAllocatorConfig(AllocatorConfig):
+    """`allocator=greedy`: each robot takes its BFS-nearest frontier (Yamauchi), uncoordinated."""
+
+    name: str = "greedy"
+
+
+@register_allocator
+class GreedyAllocator(FrontierAllocator):
+    name = "greedy"
+    config_class = GreedyAllocatorConfig
+
+    def choose(self, rnd: Round) -> torch.Tensor:
+        return nearest_index(rnd.d, rnd.reach)
+
+
+# --------------------------------------------------------------------------- hungarian
+
+
+@dataclass
+class HungarianAllocatorConfig(AllocatorConfig):
+    """`allocator=hungarian`: min-cost one-to-one matching of the due robots to the frontiers not
+    held by the other robots, cost = d(x_i, f) - utility_weight * u[f]; a robot left without a
+    frontier (fewer frontiers than robots, or none reachable among the free ones) shares its
+    cheapest reachable frontier."""
+
+    name: str = "hungarian"
+    utility_weight: float = 1.0  # steps one unknown cell in the sensing window is worth
+
+
+def hungarian_assign(cost: np.ndarray, feasible: np.ndarray) -> np.ndarray:
+    """One-to-one assignment of rows to columns minimizing the total cost over feasible pairs.
+
+    cost, feasible [R, F]. Returns the column of each row [R] (-1 when the row got none: more rows
+    than columns, or no feasible column left). Infeasible pairs cost more than any set of
+    feasible ones, so the matching first maximizes the number of feasible pairs.
+    """
+    R, F = cost.shape
+    out = np.full(R, -1, dtype=np.int64)
+    if R == 0 or F == 0 or not feasible.any():
+        return out
+    big = 2.0 * (np.abs(cost[feasible]).max() + 1.0) * (min(R, F) + 1)
+    rows, cols = linear_sum_assignment(np.where(feasible, cost, big))
+    ok = feasible[rows, cols]
+    out[rows[ok]] = cols[ok]
+    return out
+
+
+@register_allocator
+class HungarianAllocator(FrontierAllocator):
+    name = "hungarian"
+    config_class = HungarianAllocatorConfig
+
+    def choose(self, rnd: Round) -> torch.Tensor:
+        world, need, fr = rnd.world, rnd.need, rnd.fr
+        u = utility(world.known, fr.cells, world.cfg.sense_radius)  # [B, F]
+        cost = rnd.d.float() - self.cfg.utility_weight * u.unsqueeze(1)  # [B, N, F]
+        feas = rnd.reach & need.unsqueeze(2)
+        avail = fr.valid & ~rnd.held()
+        cost_np, feas_np = cost.cpu().numpy(), feas.cpu().numpy()
+        need_np, avail_np = need.cpu().numpy(), avail.cpu().numpy()
+        index = np.full(need_np.shape, -1, dtype=np.int64)
+        # scipy solves one world at a time: the only loop over worlds, over those with robots due.
+        for b in np.flatnonzero(need_np.any(1)):
+            rows, cols = np.flatnonzero(need_np[b]), np.flatnonzero(avail_np[b])
+            sub = np.ix_(rows, cols)
+            col = hungarian_assign(cost_np[b][sub], feas_np[b][sub])
+            got = col >= 0
+            index[b, rows[got]] = cols[col[got]]
+        index = torch.from_numpy(index).to(need.device)
+        shared = torch.where(feas, cost, torch.inf).argmin(-1)  # cheapest reachable, any holder
+        left = (index < 0) & feas.any(-1)
+        return torch.where(left, shared, index)
+
+
+# --------------------------------------------------------------------------- auction
+
+
+@dataclass
+class AuctionAllocatorConfig(AllocatorConfig):
+    """`allocator=auction`: sequential single-item auction. Each round every due robot still
+    without a goal bids utility_weight * u'[f] - d(x_i, f) on the unsold frontiers; the highest
+    bid wins, and u' of every frontier f' is then multiplied by (1 - overlap of the sensing
+    windows of f' and the sold frontier), so nearby frontiers lose the cells the winner will
+    see. Goals held by the robots not due count as sold. A robot whose reachable frontiers are
+    all sold bids on them again (shared)."""
+
+    name: str = "auction"
+    utility_weight: float = 1.0  # steps one unknown cell in the sensing window is worth
+    discount_radius: int | None = None  # radius of the discount windows; None: R_s, < 0: none
+
+
+def window_overlap(cells: torch.Tensor, won: torch.Tensor, radius: int) -> torch.Tensor:
+    """Share of the Chebyshev-`radius` window of each cell [B, F, 2] covered by the window of
+    won [B, K, 2]. Returns [B, K, F] in [0, 1]."""
+    S = 2 * radius + 1
+    gap = (cells.unsqueeze(1) - won.unsqueeze(2)).abs()  # [B, K, F, 2]
+    return ((S - gap).clamp_min(0).prod(-1).float()) / (S * S)
+
+
+@register_allocator
+class AuctionAllocator(FrontierAllocator):
+    name = "auction"
+    config_class = AuctionAllocatorConfig
+
+    def choose(self, rnd: Round) -> torch.Tensor:
+        world, need, fr = rnd.world, rnd.need, rnd.fr
+        B, N, F = rnd.d.shape
+        radius = self.cfg.discount_radius
+        radius = world.cfg.sense_radius if radius is None else radius
+        reach = rnd.reach
+        u = utility(world.known, fr.cells, world.cfg.sense_radius)  # [B, F]
+        keep = ~need & (world.goals[..., 0] >= 0)  # goals already sold
+        cover = window_overlap(fr.cells, world.goals, radius) * keep.unsqueeze(2)  # [B, N, F]
+        u = u * (1.0 - cover).prod(1)
+        avail = fr.valid & ~rnd.held()
+        pending = need & reach.any(-1)
+        index = torch.full((B, N), -1, dtype=torch.long, device=need.device)
+        d = rnd.d.float()
+        rows = torch.arange(B, device=need.device)
+        for _ in range(N):
+            if not bool(pending.any()):
+                break
+            open_ = reach & avail.unsqueeze(1)
+            allowed = torch.where(open_.any(-1, keepdim=True), open_, reach) & pending.unsqueeze(2)
+            bid = torch.where(allowed, self.cfg.utility_weight * u.unsqueeze(1) - d, -torch.inf)
+            flat = bid.view(B, N * F)
+            best = flat.amax(1, keepdim=True)
+            has = allowed.view(B, -1).any(1)  # [B]
+            first = (allowed.view(B, -1) & (flat == best)).to(torch.uint8).argmax(1)
+            i, f = first // F, first % F
+            index[rows[has], i[has]] = f[has]
+            pending[rows[has], i[has]] = False
+            avail[rows[has], f[has]] = False
+            won = fr.cells[rows, f].unsqueeze(1)  # [B, 1, 2]
+            u = u * torch.where(
+                has.unsqueeze(1), 1.0 - window_overlap(fr.cells, won, radius)[:, 0], 1.0
+            )
+        return index
+
+
+# --------------------------------------------------------------------------- explore_lite
+
+
+@dataclass
+class ExploreLiteAllocatorConfig(AllocatorConfig):
+    """`allocator=explore_lite`: m-explore's rule, each robot on its own. Frontier cells are
+    grouped into 8-connected clusters; cost = potential_scale * Euclidean distance from the
+    robot to the cluster's nearest cell - gain_scale * cluster size (cells); the goal is the
+    cluster cell nearest to the cluster's centroid (among the robot's reachable cells, so that
+    it is a free cell of F_t the planner can reach)."""
+
+    name: str = "explore_lite"
+    potential_scale: float = 3.0
+    gain_scale: float = 1.0
+    min_frontier_size: int = 1  # cells
+
+
+@register_allocator
+class ExploreLiteAllocator(FrontierAllocator):
+    name = "explore_lite"
+    config_class = ExploreLiteAllocatorConfig
+
+    def choose(self, rnd: Round) -> torch.Tensor:
+        world, fr = rnd.world, rnd.fr
+        B, N, F = rnd.d.shape
+        dev = rnd.d.device
+        lab, C = frontier_clusters(world.frontier, fr)  # [B, F] in 0..C (0 = padding)
+        valid = fr.valid.long()
+        r, c = fr.cells[..., 0], fr.cells[..., 1]  # [B, F]
+        size = torch.zeros(B, C + 1, dtype=torch.long, device=dev).scatter_add_(1, lab, valid)
+        sum_r = torch.zeros_like(size).scatter_add_(1, lab, r * valid)
+        sum_c = torch.zeros_like(size).scatter_add_(1, lab, c * valid)
+        # size^2 * squared distance to the centroid: exact in integers, ordered like the distance
+        # within a cluster; the list index breaks ties.
+        n = size.gather(1, lab)
+        key = ((n * r - sum_r.gather(1, lab)) ** 2 + (n * c - sum_c.gather(1, lab)) ** 2) * F
+        key = key + torch.arange(F, device=dev)  # [B, F]
+        lab_n = lab.unsqueeze(1).expand(B, N, F)
+        key_n = torch.where(rnd.reach, key.unsqueeze(1), _INT_MAX)
+        goal_key = torch.full((B, N, C + 1), _INT_MAX, dtype=torch.long, device=dev)
+        goal_key.scatter_reduce_(2, lab_n, key_n, reduce="amin")
+        pos = world.robot_pos.unsqueeze(2)  # [B, N, 1, 2]
+        e2 = ((fr.cells.unsqueeze(1) - pos) ** 2).sum(-1)  # [B, N, F]
+        e2 = torch.where(fr.valid.unsqueeze(1), e2, _INT_MAX)
+        near = torch.full((B, N, C + 1), _INT_MAX, dtype=torch.long, device=dev)
+        near.scatter_reduce_(2, lab_n, e2, reduce="amin")
+        cost = (
+            self.cfg.potential_scale * near.double().sqrt()
+            - self.cfg.gain_scale * size.unsqueeze(1)
+        )
+        ok = (goal_key < _INT_MAX) & (size >= self.cfg.min_frontier_size).unsqueeze(1)
+        ok[..., 0] = False
+        best = torch.where(ok, cost, torch.inf).argmin(-1, keepdim=True)  # ties: lower label
+        index = goal_key.gather(2, best).squeeze(2) % F
+        return torch.where(ok.any(-1), index, -1)
+
+
+# --------------------------------------------------------------------------- voronoi / coupled
+
+
+@dataclass
+class CoupledAllocatorConfig(AllocatorConfig):
+    """`allocator=coupled`: eq. 4 with the robot's live fidelity p_{i,t}. Each robot's candidates
+    are its Voronoi cell (BFS distance, ties to the lower index; all of F_t when its cell is
+    empty); u, d and r are min-max normalized over the candidates; the goal is argmax Phi."""
+
+    name: str = "coupled"
+    repulsion_radius: int = 3  # R_u (paper)
+    sigma_x: float = 2.0  # range of the pose term of eq. 5 (cells)
+    sigma_g: float = 2.0  # range of the target term of eq. 5 (cells)
+    beta: float = 1.0  # target term / pose term
+    lambda0: float = 0.5  # distance weight at p = 1
+    lambda1: float = 1.0  # added distance weight at p = 0
+    rho0: float = 0.5  # repulsion weight at p = 1
+    rho1: float = 1.0  # added repulsion weight at p = 0
+
+
+@dataclass
+class VoronoiAllocatorConfig(CoupledAllocatorConfig):
+    """`allocator=voronoi`: eq. 4 with p fixed at 1 (no fidelity coupling: lambda0, rho0)."""
+
+    name: str = "voronoi"
+
+
+@register_allocator
+class CoupledAllocator(FrontierAllocator):
+    name = "coupled"
+    config_class = CoupledAllocatorConfig
+    uses_fidelity = True
+
+    def sources(self, world: World, need: torch.Tensor) -> torch.Tensor:
+        # The Voronoi partition needs every robot's distances in a world with a robot due.
+        return need.any(1, keepdim=True).expand_as(need)
+
+    def choose(self, rnd: Round) -> torch.Tensor:
+        cfg, world, fr = self.cfg, rnd.world, rnd.fr
+        B, N, F = rnd.d.shape
+        H, W = world.H, world.W
+        bi, ii = rnd.need.nonzero(as_tuple=True)  # one row per due robot: [M]
+        owner = voronoi_partition(rnd.d, fr.valid)  # [B, F]
+        d = rnd.d[bi, ii]  # [M, F]
+        cand = candidate_sets(d, owner[bi], ii, fr.valid[bi])
+        u = utility(world.known, fr.cells, world.cfg.sense_radius)[bi]  # [M, F]
+        free = world.known == FREE
+        R = cfg.repulsion_radius
+        every = torch.ones(B, N, dtype=torch.bool, device=free.device)
+        k_pos = repulsion_kernel(window_distances(free, world.robot_pos, every, R), R, cfg.sigma_x)
+        has_goal = world.goals[..., 0] >= 0
+        k_goal = repulsion_kernel(window_distances(free, world.goals, has_goal, R), R, cfg.sigma_g)
+        r = repulsion_rows(
+            k_pos, k_goal, world.robot_pos, world.goals, fr.cells, fr.flat, (bi, ii), cfg.beta, H, W
+        )
+        p = rnd.fidelity[bi, ii] if self.uses_fidelity else torch.ones_like(bi, dtype=torch.float32)
+        lam, rho = fidelity_weights(p.clamp(0.0, 1.0), cfg.lambda0, cfg.lambda1, cfg.rho0, cfg.rho1)
+        phi = coupled_score(
+            minmax_normalize(u, cand),
+            minmax_normalize(d, cand),
+            minmax_normalize(r, cand),
+            lam,
+            rho,
+        )
+        index = torch.full((B, N), -1, dtype=torch.long, device=d.device)
+        index[bi, ii] = best_candidate(phi, cand)
+        return index
+
+
+@register_allocator
+class VoronoiAllocator(CoupledAllocator):
+    name = "voronoi"
+    config_class = VoronoiAllocatorConfig
+    uses_fidelity = False

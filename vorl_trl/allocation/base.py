@@ -1,0 +1,167 @@
+"""The allocator interface: a GoalProvider whose `assign` works on one reassignment round.
+
+A round lists the frontier candidates F_t of every world, computes the BFS distances d(x_i, f)
+over known-free cells from the robots that need them (once per round, and only in worlds with a
+robot due), and hands both to the allocator's `choose`. The reassignment schedule (every
+Delta_as steps, and at once on reaching the goal, having none, or the goal leaving F_t) is the
+base class's `GoalProvider.due`.
+
+Registry: `ALLOCATORS["<name>"]` <-> class `<Name>Allocator` <-> `conf/allocator/<name>.yaml`,
+typed by the dataclass `<Name>AllocatorConfig` (field `name` = the registry key).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+
+from vorl_trl.allocation.distances import frontier_distances
+from vorl_trl.allocation.frontiers import Frontiers, cells_at, frontier_cells
+from vorl_trl.env.dynamics import FREE, UNKNOWN, flat_index, window_cells
+from vorl_trl.env.goals import GoalProvider
+from vorl_trl.env.world import World
+from vorl_trl.planning.distance import UNREACHABLE, distance_fields
+
+ALLOCATORS: dict[str, type[FrontierAllocator]] = {}
+
+
+def register_allocator(cls: type[FrontierAllocator]) -> type[FrontierAllocator]:
+    """Class decorator: ALLOCATORS[cls.name] = cls."""
+    if not cls.name:
+        raise ValueError(f"{cls.__name__} needs a class attribute `name`")
+    ALLOCATORS[cls.name] = cls
+    return cls
+
+
+@dataclass
+class AllocatorConfig:
+    """Fields every allocator has; each allocator's config subclasses this and sets `name`."""
+
+    name: str = ""
+    # A robot with no frontier reachable over known-free cells gets (-1, -1) (False), or (True) is
+    # sent as close as it can get to the frontier nearest to it when the cells where a dynamic
+    # obstacle was last seen (and unknown cells) count as passable: there it re-observes those
+    # marks, stale once the obstacle has moved on (M_t keeps a cell's last observed value).
+    approach_unreachable: bool = False
+
+
+@dataclass
+class Round:
+    """What every allocator sees in one reassignment round."""
+
+    world: World
+    need: torch.Tensor  # [B, N] bool: robots to reassign now
+    fidelity: torch.Tensor  # [B, N] float p_{i,t}
+    fr: Frontiers  # F_t as padded lists [B, F]
+    d: torch.Tensor  # [B, N, F] int32 d(x_i, f); UNREACHABLE where no path or not computed
+
+    @property
+    def reach(self) -> torch.Tensor:
+        """[B, N, F] bool: f is a frontier reachable from robot i."""
+        return (self.d < UNREACHABLE) & self.fr.valid.unsqueeze(1)
+
+    def held(self) -> torch.Tensor:
+        """[B, F] bool: f is the current goal of a robot that is not being reassigned."""
+        W = self.world.W
+        goals = self.world.goals
+        keep = ~self.need & (goals[..., 0] >= 0)  # [B, N]
+        same = flat_index(goals, W).unsqueeze(2) == self.fr.flat.unsqueeze(1)  # [B, N, F]
+        return (same & keep.unsqueeze(2)).any(1) & self.fr.valid
+
+
+class FrontierAllocator(GoalProvider):
+    """Base of the allocators: builds the round, subclasses implement `choose`."""
+
+    name: ClassVar[str] = ""
+    config_class: ClassVar[type] = AllocatorConfig
+
+    def __init__(self, cfg: Any = None, reassign_every: int = 10):
+        super().__init__(reassign_every)
+        self.cfg = cfg if cfg is not None else self.config_class()
+        self.dyn_marks: torch.Tensor | None = None  # [B, H, W] bool, see `observe_dynamic_marks`
+
+    def update(
+        self, world: World, fidelity: torch.Tensor | None = None, mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        if getattr(self.cfg, "approach_unreachable", False):
+            self.dyn_marks = observe_dynamic_marks(world, self.dyn_marks)
+        return super().update(world, fidelity, mask)
+
+    @classmethod
+    def from_config(cls, cfg: Any, reassign_every: int = 10, **_: Any) -> FrontierAllocator:
+        """The evaluator's constructor: the option dataclass plus Delta_as of the env."""
+        return cls(cfg, reassign_every=reassign_every)
+
+    def sources(self, world: World, need: torch.Tensor) -> torch.Tensor:
+        """[B, N] bool: robots whose distances this allocator needs (default: the due ones)."""
+        return need
+
+    def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
+        fr = frontier_cells(world.frontier)
+        free = world.known == FREE
+        d = frontier_distances(free, world.robot_pos, self.sources(world, need), fr.flat, fr.valid)
+        index = torch.where(need, self.choose(Round(world, need, fidelity, fr, d)), -1)  # [B, N]
+        goals = cells_at(fr, index)
+        if getattr(self.cfg, "approach_unreachable", False):
+            stuck = need & (index < 0) & fr.valid.any(1, keepdim=True)
+            if bool(stuck.any()):
+                marks = self.dyn_marks
+                if marks is None or marks.shape != world.known.shape:
+                    marks = observe_dynamic_marks(world, None)
+                approach = approach_goals(world, stuck, fr, marks)
+                goals = torch.where(stuck.unsqueeze(2), approach, goals)
+        return goals
+
+    def choose(self, rnd: Round) -> torch.Tensor:
+        """index [B, N] into rnd.fr (-1: no goal) for the robots of rnd.need; others ignored."""
+        raise NotImplementedError
+
+
+def nearest_index(d: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """argmin of the int distances d [B, N, F] over mask -> [B, N] (-1 when the mask is empty);
+    ties go to the lower index."""
+    F = d.shape[-1]
+    key = torch.where(mask, d.long(), UNREACHABLE) * F + torch.arange(F, device=d.device)
+    best = key.argmin(-1)
+    return torch.where(mask.any(-1), best, -1)
+
+
+def observe_dynamic_marks(world: World, marks: torch.Tensor | None) -> torch.Tensor:
+    """[B, H, W] bool: cells where the robots last saw a dynamic obstacle (sensing tells dynamic
+    obstacles from static ones; the shared map stores both as occupied). Every cell in a robot's
+    sensing window now takes what is seen there now; worlds at t = 0 start afresh."""
+    B, H, W = world.known.shape
+    if marks is None or marks.shape != (B, H, W):
+        marks = torch.zeros(B, H, W, dtype=torch.bool, device=world.device)
+    idx, inside = window_cells(world.robot_pos, world.cfg.sense_radius, H, W)  # [B, N*K]
+    seen = torch.zeros(B, H * W + 1, dtype=torch.bool, device=world.device)
+    seen.scatter_(1, torch.where(inside, idx, H * W), True)
+    seen = seen[:, : H * W].view(B, H, W)
+    marks = marks & (world.t != 0).view(B, 1, 1)
+    return torch.where(seen, world.dyn_occ(), marks)
+
+
+def approach_goals(
+    world: World, robots: torch.Tensor, fr: Frontiers, dyn_marks: torch.Tensor
+) -> torch.Tensor:
+    """For robots [B, N] with no frontier reachable over known-free cells: the known-free cell
+    they can reach that is closest to their nearest frontier, distances taken over known-free
+    cells, unknown cells and dyn_marks [B, H, W] (cells last seen holding a dynamic obstacle).
+    The next cell on from there is a mark (an unknown one would make it a frontier), which the
+    robot re-observes on arrival. Returns goals
+    [B, N, 2] ((-1, -1) when there is none). Three BFS per such robot; these robots are rare."""
+    B, N, H, W = world.B, world.N, world.H, world.W
+    free = world.known == FREE
+    # Unknown cells count as passable too: a stale mark may hide the unknown cells behind it.
+    passable = free | dyn_marks | (world.known == UNKNOWN)
+    through = frontier_distances(passable, world.robot_pos, robots, fr.flat, fr.valid)  # [B, N, F]
+    target = nearest_index(through, (through < UNREACHABLE) & fr.valid.unsqueeze(1))  # [B, N]
+    has = robots & (target >= 0)
+    to_target = distance_fields(passable, cells_at(fr, target), has).view(B, N, H * W)
+    reach = distance_fields(free, world.robot_pos, has).view(B, N, H * W)
+    key = torch.where(reach < UNREACHABLE, to_target.long(), UNREACHABLE) * (H * W)
+    best = (key + torch.arange(H * W, device=key.device)).argmin(-1)  # ties: lower cell
+    goals = torch.stack((best // W, best % W), -1)
+    return torch.where(has.unsqueeze(2), goals, -1)
