@@ -1,0 +1,17 @@
+# vorl-pretrain-gate: warm-start gate from self-supervised rollouts on the training distribution.
+defaults:
+  - pretrain_gate_schema
+  - env: train
+  - gate: cold_static
+  - allocator: nearest   # goals during the rollouts
+  - _self_
+
+reactive: rl        # rl (the shipped policy) | random
+worlds: 8           # worlds per batch (64 robots each)
+batches: 2
+seed: 5000          # disjoint from PPO training (0 ...) and evaluation (10 000 ...)
+output: gate_warm.pt
+
+hydra:
+  run:
+    dir: outputs/pretrain_gate/${now:%Y-%m-%d}/${now:%H-%M-%S}

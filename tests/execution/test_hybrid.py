@@ -1,0 +1,161 @@
+"""Gate features on hand-made states; the hybrid executor against its two branches; recovery."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
+from vorl_trl.execution.features import blockage, crowding, gate_features, unknown_ratio
+from vorl_trl.execution.gate import GateConfig
+from vorl_trl.execution.hybrid import (
+    HybridExecutor,
+    HybridExecutorConfig,
+    RuleExecutor,
+    RuleExecutorConfig,
+)
+from vorl_trl.planning.astar import AstarExecutor
+from vorl_trl.planning.distance import UNREACHABLE
+from vorl_trl.planning.executor import PLANNER, REACTIVE, RECOVERY, RandomExecutor
+
+
+def empty_world(robots: int, size: int = 12, **kw) -> World:
+    cfg = EnvConfig(size=size, robots=robots, dynamic_obstacles=kw.pop("dynamic", 0), map="empty",
+                    sense_radius=kw.pop("sense_radius", 1), **kw)
+    return World(cfg, 1, seed=0)
+
+
+def test_features__hand_made_state():
+    w = empty_world(3)
+    w.place(robot_pos=[[[0, 0], [0, 2], [5, 5]]])
+    w.goals[:] = torch.tensor([[[0, 3], [-1, -1], [5, 9]]])
+    dist = torch.tensor([[3, UNREACHABLE, 4]], dtype=torch.int32)
+    ok = torch.tensor([[True, False, True]])
+    stuck = torch.tensor([[False, True, False]])
+    z = gate_features(w, dist, ok, stuck, interaction_radius=2, unknown_radius=1)[0]
+    # 1 crowding: robots 0 and 1 are 2 apart (Manhattan), robot 2 is alone; N - 1 = 2
+    assert z[:, 0].tolist() == pytest.approx([0.5, 0.5, 0.0])
+    assert z[:, 1].tolist() == [0.0, 1.0, 0.0]
+    # 3 distance / (H + W), 1 without a goal
+    assert z[:, 2].tolist() == pytest.approx([3 / 24, 1.0, 4 / 24])
+    # 4 feasible ratio: the corner robot has stay, down, right
+    assert z[0, 3].item() == pytest.approx(3 / 5) and z[2, 3].item() == 1.0
+    # 5 unknown around the robot: just sensed, so none; 6 around the goal (0, 3): the
+    # robot at (0, 2) saw columns 1..3 of rows 0..1, so column 4 is unknown: 2 of 6 cells
+    assert z[:, 4].tolist() == [0.0, 0.0, 0.0]
+    assert z[0, 5].item() == pytest.approx(2 / 6) and z[1, 5].item() == 1.0
+    # 7 blockage: corner robot has 2 edges of 4 blocked; robot 1 at (0, 2) has the edge
+    assert z[0, 6].item() == pytest.approx(0.5) and z[1, 6].item() == pytest.approx(0.25)
+    assert z[:, 7].tolist() == [1.0, 0.0, 1.0]
+
+
+def test_features__crowding_single_robot_is_zero():
+    assert crowding(torch.tensor([[[3, 3]]]), 3).tolist() == [[0.0]]
+
+
+def test_features__blockage_counts_teammates():
+    w = empty_world(2)
+    w.place(robot_pos=[[[4, 4], [4, 5]]])
+    assert blockage(w)[0].tolist() == pytest.approx([0.25, 0.25])
+
+
+def test_features__unknown_ratio_off_grid_cells_ignored():
+    known = torch.zeros(1, 4, 4, dtype=torch.int8)
+    known[0, :2, :2] = 1
+    r = unknown_ratio(known, torch.tensor([[[0, 0]]]), 1)
+    assert r.item() == 0.0  # the 4 on-grid cells of the window are known
+
+
+def run(world: World, executor, steps: int | None = None):
+    """The rollout order: fidelity -> goals -> act -> step -> observe. Returns actions, branches."""
+    provider = NearestFrontierGoals(5)
+    executor.reset(world)
+    acts, branches = [], []
+    n = 0
+    while not world.done.all() and (steps is None or n < steps):
+        p = executor.fidelity(world) if hasattr(executor, "fidelity") else None
+        provider.update(world, p)
+        out = executor.act(world)
+        info = world.step(out.actions)
+        executor.observe(world, out, info)
+        acts.append(out.actions)
+        branches.append(out.branch)
+        n += 1
+    return torch.stack(acts), torch.stack(branches)
+
+
+def frozen(bias: float, **kw) -> GateConfig:
+    return GateConfig(weights=[0.0] * 8, bias=bias, **kw)
+
+
+def test_hybrid__planner_gate_is_the_astar_executor():
+    cfg = EnvConfig(size=16, robots=3, dynamic_obstacles=4, max_steps=80)
+    a, _ = run(World(cfg, 3, seed=2), AstarExecutor())
+    hyb = HybridExecutor(HybridExecutorConfig(recovery=False, no_path="stay"), frozen(20.0),
+                         RandomExecutor(0))
+    h, branch = run(World(cfg, 3, seed=2), hyb)
+    assert torch.equal(a, h) and (branch == PLANNER).all()
+
+
+def test_hybrid__reactive_gate_is_the_reactive_executor():
+    cfg = EnvConfig(size=16, robots=3, dynamic_obstacles=4, max_steps=80)
+    r, _ = run(World(cfg, 3, seed=2), RandomExecutor(5))
+    hyb = HybridExecutor(HybridExecutorConfig(recovery=False), frozen(-20.0, dwell=1), RandomExecutor(5))
+    h, branch = run(World(cfg, 3, seed=2), hyb)
+    assert torch.equal(r, h) and (branch == REACTIVE).all()
+
+
+class Stay(RandomExecutor):
+    name = "stay-test"
+
+    def act(self, world):
+        out = super().act(world)
+        out.actions.zero_()
+        return out
+
+
+def test_recovery__triggers_on_a_scripted_stall():
+    w = empty_world(1, size=20)
+    w.place(robot_pos=[[[10, 10]]])
+    gate = frozen(-20.0, dwell=1, window=4)  # always reactive, and the reactive policy stays
+    hyb = HybridExecutor(HybridExecutorConfig(recovery_steps=2), gate, Stay(0))
+    _, branch = run(w, hyb, steps=8)
+    seq = branch[:, 0, 0].tolist()
+    # 4 steps without progress (no BFS progress, no new cells) -> 2 recovery steps
+    assert seq[:4] == [REACTIVE] * 4 and seq[4:6] == [RECOVERY] * 2
+    assert hyb.recoveries.item() >= 1
+
+
+def test_recovery__triggers_on_oscillation():
+    w = empty_world(1, size=20)
+    w.place(robot_pos=[[[10, 10]]])
+    hyb = HybridExecutor(HybridExecutorConfig(recovery_steps=1, oscillation_switches=3),
+                         GateConfig(dwell=1, window=20), RandomExecutor(0))
+    hyb.reset(w)
+    ps = iter([0.9, 0.1, 0.9, 0.1, 0.9, 0.1])
+    provider = NearestFrontierGoals(5)
+    seen = []
+    for _ in range(5):
+        hyb.fidelity(w)
+        p = torch.tensor([[next(ps)]])  # script the gate output for the hysteresis
+        hyb.c_high, hyb.c_low = (p >= 0.6).long(), (p <= 0.4).long()
+        hyb.s = p >= 0.6
+        provider.update(w)
+        out = hyb.act(w)
+        seen.append(out.branch.item())
+        hyb.observe(w, out, w.step(out.actions))
+    assert RECOVERY in seen[3:]
+
+
+def test_rule__planner_with_reactive_fallback():
+    cfg = EnvConfig(size=16, robots=3, dynamic_obstacles=4, max_steps=60)
+    rule = RuleExecutor(RuleExecutorConfig(), RandomExecutor(0))
+    _, branch = run(World(cfg, 2, seed=1), rule)
+    assert ((branch == PLANNER) | (branch == REACTIVE)).all() and (branch == PLANNER).any()
+
+
+def test_hybrid__bad_config_fails_clearly():
+    with pytest.raises(ValueError, match="tau_high"):
+        HybridExecutor(HybridExecutorConfig(), GateConfig(tau_high=0.3, tau_low=0.4), RandomExecutor(0))
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        HybridExecutor(HybridExecutorConfig(), GateConfig(init="warm", checkpoint="missing.pt"), RandomExecutor(0))

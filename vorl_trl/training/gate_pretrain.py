@@ -1,0 +1,92 @@
+"""Gate warm start (SPEC section 4): fit (w, b) offline on self-supervised (z, y) pairs.
+
+Rollouts of the hybrid executor with a cold, static gate on the training distribution collect,
+at every update step Delta_up, the pair (z_{i,t}, y_{i,t} = 1{Q_{i,t} >= 0}) of each robot whose
+window score is clear (|Q| >= m): exactly the pairs the online rule would learn from. The gate is
+then fitted on them with the same L2-regularised BCE and saved with its feature order.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from vorl_trl.env.config import EnvConfig
+from vorl_trl.env.goals import GoalProvider
+from vorl_trl.env.world import World
+from vorl_trl.execution.gate import GATE_FEATURES, GateConfig, fit_gate, save_gate
+from vorl_trl.execution.hybrid import HybridExecutor
+
+# Gate-fitting seeds are disjoint from PPO training (0 ...) and evaluation (10 000 ...).
+PRETRAIN_SEED = 5000
+
+
+@dataclass
+class PretrainGateConfig:
+    """`vorl-pretrain-gate`: `batches` rollouts of `worlds` training worlds each."""
+
+    env: EnvConfig = field(default_factory=lambda: EnvConfig(size=64, robots=64, dynamic_obstacles=32,
+                                                             p_occ=0.15, p_occ_max=0.45))
+    gate: GateConfig = field(default_factory=GateConfig)
+    allocator: Any = None  # an `allocator` group option (its dataclass)
+    reactive: str = "rl"  # rl (the shipped policy) | random
+    worlds: int = 8
+    batches: int = 2
+    seed: int = PRETRAIN_SEED
+    device: str = "cpu"
+    output: str = "gate_warm.pt"
+    progress: bool = True
+
+
+def collect_pairs(world: World, provider: GoalProvider, executor: HybridExecutor,
+                  progress: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """Roll `world` out to the end; returns the clear-margin pairs z [M, 8], y [M]."""
+    executor.collect = []
+    executor.reset(world)
+    bar = tqdm(total=world.T, desc="gate rollouts", unit="step", leave=False,
+               disable=not (progress and sys.stderr.isatty()))
+    while not bool(world.done.all()):
+        provider.update(world, executor.fidelity(world))
+        out = executor.act(world)
+        executor.observe(world, out, world.step(out.actions))
+        bar.update(1)
+    bar.close()
+    pairs, executor.collect = executor.collect, None
+    z = torch.cat([p[0] for p in pairs]) if pairs else torch.zeros(0, len(GATE_FEATURES))
+    y = torch.cat([p[1] for p in pairs]) if pairs else torch.zeros(0)
+    return z, y
+
+
+def pretrain_gate(cfg: PretrainGateConfig, make_provider, make_executor) -> dict:
+    """Collect pairs over `cfg.batches` batches, fit, save to `cfg.output`; returns the summary.
+
+    make_provider() -> GoalProvider and make_executor() -> HybridExecutor (cold, static gate)
+    are built by the caller (the CLI), so this layer stays below the evaluator."""
+    start = time.perf_counter()
+    zs, ys = [], []
+    for k in range(cfg.batches):
+        world = World(cfg.env, cfg.worlds, seed=cfg.seed, device=cfg.device, world_offset=k * cfg.worlds)
+        z, y = collect_pairs(world, make_provider(), make_executor(), cfg.progress)
+        zs.append(z)
+        ys.append(y)
+    z, y = torch.cat(zs), torch.cat(ys)
+    if len(y) == 0 or y.min() == y.max():
+        raise RuntimeError(f"gate pre-training collected {len(y)} pairs of one class only: run longer")
+    w, b, before, after = fit_gate(z, y, l2=cfg.gate.l2)
+    summary = {
+        "pairs": int(len(y)),
+        "positives": int(y.sum()),
+        "loss_before": before,
+        "loss_after": after,
+        "weights": dict(zip(GATE_FEATURES, w.tolist(), strict=True)),
+        "bias": float(b),
+        "wall_s": round(time.perf_counter() - start, 1),
+        "config": asdict(cfg),
+    }
+    save_gate(cfg.output, w, b, summary)
+    return summary
