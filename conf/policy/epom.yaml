@@ -1,0 +1,10 @@
+# EPOM-like reactive policy: 3x3 convs over the local window + goal offset + action mask, an FC
+# layer, optional GRU (policy.gru=true), policy and value heads (vorl_trl.execution.policy).
+defaults:
+  - epom_schema
+  - _self_
+
+conv_channels: [8, 16]
+hidden: 128
+gru: false
+obs_radius: 3

@@ -1,0 +1,56 @@
+# vorl-train: PPO for the reactive policy (SPEC section 5). Typed by TrainConfig
+# (vorl_trl/training/config.py); groups: env (default: the training distribution), policy, allocator.
+# Frames are agent-frames (robot-steps); frames_per_batch must be a multiple of
+# num_envs * workers * env.robots.
+defaults:
+  - train_schema
+  - env: train
+  - policy: epom
+  - allocator: nearest
+  - _self_
+
+seed: 0           # training seeds < 10 000 (evaluation uses >= 10 000)
+device: cpu
+threads: 1        # torch + numba threads (1 is robust on a shared small CPU)
+resume: null      # path to a checkpoints/last.pt to continue from (same optimizer state)
+
+collector:
+  total_frames: 50_000_000
+  frames_per_batch: 65_536   # 16 worlds x 64 robots x 64 steps
+  num_envs: 16               # worlds per collector worker (B)
+  workers: 1                 # > 1: MultiSyncCollector over worker processes
+
+ppo:
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_epsilon: 0.2
+  epochs: 2
+  minibatch_size: 1_024      # robot-steps per gradient step (capped at frames_per_batch)
+  entropy_coef: 0.01
+  critic_coef: 0.5
+  loss_critic_type: l2
+  normalize_advantage: true
+  lr: 1.0e-4
+  max_grad_norm: 0.5
+  anneal_lr: false
+
+shaping:
+  progress: 0.05             # reward per cell of Manhattan progress to the goal held before the step
+
+eval:
+  every_frames: 2_000_000    # deterministic rollouts on fresh worlds (and at the end)
+  num_envs: 4
+  max_steps: null            # null: full episodes (T_max)
+  seed: 5000
+
+logger:
+  tensorboard: true
+  progress_bar: true
+  checkpoint_every_frames: 2_000_000
+
+hydra:
+  run:
+    dir: outputs/train/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: multirun/train/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}

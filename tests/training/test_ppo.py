@@ -1,0 +1,137 @@
+"""PPO trainer on a tiny config: one iteration, checkpoints, resume, env wrappers."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from vorl_trl.env import ConfigError, EnvConfig, ExplorationEnv
+from vorl_trl.execution.policy import EpomPolicy, load_policy
+from vorl_trl.training.config import (
+    CollectorConfig,
+    EvalConfig,
+    LoggerConfig,
+    PPOConfig,
+    TrainConfig,
+)
+from vorl_trl.training.envs import TrainExplorationEnv
+from vorl_trl.training.ppo import load_checkpoint, train
+from vorl_trl.training.transforms import expand_done_to_agents
+
+
+def tiny_config(total_frames: int = 128, **more) -> TrainConfig:
+    """4 worlds x 2 robots x 16 steps = 128 agent-frames per iteration."""
+    return TrainConfig(
+        env=EnvConfig(
+            size=10, robots=2, dynamic_obstacles=1, p_occ=0.15, p_occ_max=0.3, max_steps=24
+        ),
+        collector=CollectorConfig(total_frames=total_frames, frames_per_batch=128, num_envs=4),
+        ppo=PPOConfig(epochs=1, minibatch_size=64, lr=1e-3),
+        eval=EvalConfig(every_frames=0, num_envs=1, max_steps=8),
+        logger=LoggerConfig(tensorboard=False, progress_bar=False),
+        **more,
+    )
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("run")
+    summary = train(tiny_config(), run_dir)
+    return run_dir, summary
+
+
+def test_train__one_iteration_gives_finite_losses(first_run):
+    run_dir, summary = first_run
+    assert summary["frames"] == 128 and summary["iterations"] == 1
+    row = json.loads((run_dir / "metrics.json").read_text())["history"][0]
+    for key in ("loss_objective", "loss_critic", "loss_entropy", "approx_kl", "clip_fraction",
+                "explained_variance", "grad_norm", "reward", "goal_reach_rate"):  # fmt: skip
+        assert math.isfinite(row[f"train/{key}"]), key
+    assert row["time/frames_per_s"] > 0 and "eval/success_rate" in row
+
+
+def test_train__parameters_change(first_run):
+    run_dir, _ = first_run
+    cfg = tiny_config()
+    torch.manual_seed(cfg.seed)  # the trainer's initialisation
+    initial = EpomPolicy(cfg.policy).state_dict()
+    trained = load_checkpoint(run_dir / "checkpoints" / "last.pt")["policy"]
+    assert initial.keys() == trained.keys()
+    assert any(not torch.equal(initial[k], trained[k]) for k in initial)
+
+
+def test_train__checkpoint_reloads_identical_parameters(first_run):
+    run_dir, _ = first_run
+    path = run_dir / "checkpoints" / "last.pt"
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["frames"] == 128 and ckpt["iteration"] == 1
+    json.dumps(ckpt["config"])  # plain containers only
+    net = load_policy(path)
+    for key, value in net.state_dict().items():
+        assert torch.equal(value, ckpt["policy"][key])
+
+
+def test_train__resume_continues_frames_and_optimizer(first_run, tmp_path):
+    run_dir, _ = first_run
+    first = load_checkpoint(run_dir / "checkpoints" / "last.pt")
+    summary = train(tiny_config(256, resume=str(run_dir / "checkpoints" / "last.pt")), tmp_path)
+    second = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert summary["frames"] == 256 and second["frames"] == 256 and second["iteration"] == 2
+    steps = [s["step"] for s in (first, second) for s in [s["optimizer"]["state"][0]]]
+    assert float(steps[1]) == float(steps[0]) + 2  # 2 more minibatches on the same Adam state
+
+
+def test_train_config__rejects_partial_env_steps():
+    cfg = tiny_config()
+    cfg.collector.frames_per_batch = 100  # not a multiple of 4 worlds x 2 robots
+    with pytest.raises(ConfigError, match="frames_per_batch"):
+        cfg.validate()
+    with pytest.raises(ConfigError, match="seeds"):
+        tiny_config(seed=10_000).validate()
+
+
+def test_expand_done_to_agents__one_flag_per_robot():
+    data = TensorDict(
+        {"next": {"done": torch.tensor([[[True], [False]]]), "terminated": torch.zeros(1, 2, 1, dtype=torch.bool),
+                  "agents": TensorDict({"reward": torch.zeros(1, 2, 3, 1)}, [1, 2, 3])}},
+        [1, 2],
+    )  # fmt: skip
+    expand_done_to_agents(data, 3)
+    assert data["next", "agents", "done"].shape == (1, 2, 3, 1)
+    assert (
+        data["next", "agents", "done"][0, 0].all()
+        and not data["next", "agents", "done"][0, 1].any()
+    )
+
+
+def test_train_env__progress_term_is_manhattan_progress_to_the_held_goal():
+    cfg = EnvConfig(size=12, robots=3, dynamic_obstacles=2)
+    plain, shaped = (
+        ExplorationEnv(cfg, 2, seed=3),
+        TrainExplorationEnv(cfg, 2, seed=3, progress=0.5),
+    )
+    td_p, td_s = plain.reset(), shaped.reset()
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(10):
+        action = torch.randint(0, 5, (2, 3), generator=gen)
+        pos, goal = shaped.world.robot_pos.clone(), shaped.world.goals.clone()
+        td_p["agents", "action"], td_s["agents", "action"] = action, action
+        out_p, out_s = plain.step(td_p)["next"], shaped.step(td_s)["next"]
+        gain = (goal - pos).abs().sum(-1) - (goal - shaped.world.robot_pos).abs().sum(-1)
+        gain = gain * (goal[..., 0] >= 0)
+        extra = out_s["agents", "reward"] - out_p["agents", "reward"]
+        assert torch.allclose(extra.squeeze(-1), 0.5 * gain.float())
+        td_p, td_s = out_p, out_s
+
+
+def test_train_env__redraws_worlds_explored_at_reset():
+    # 6 robots on a crowded 6x6 map see the whole free component at t = 0 in most draws
+    cfg = EnvConfig(size=6, robots=6, dynamic_obstacles=0, p_occ=0.4)
+    assert ExplorationEnv(cfg, 8, seed=0).world.done.any()  # the situation exists
+    env = TrainExplorationEnv(cfg, 8, seed=0)
+    td = env.reset()
+    assert not td["done"].any() and not env.world.done.any()

@@ -1,0 +1,15 @@
+"""Executors that map (local observation, goal) to actions; importing this registers them."""
+
+from __future__ import annotations
+
+from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy, make_actor_critic
+from vorl_trl.execution.rl_executor import RlExecutor, RlExecutorConfig
+
+__all__ = [
+    "EpomPolicy",
+    "PolicyConfig",
+    "RlExecutor",
+    "RlExecutorConfig",
+    "load_policy",
+    "make_actor_critic",
+]

@@ -1,0 +1,209 @@
+"""The reactive policy of SPEC section 5: an EPOM-like network shared by all robots.
+
+Robots are batch entries: the network maps one robot's local observation (the (2R+1)^2 window
+of `vorl_trl.env.observation.CHANNELS`), its goal offset and its action mask S_{i,t} to masked
+action logits and a state value. Any leading batch dims ([B, N], [B, T, N], [M]) pass through.
+
+`make_actor_critic` wraps it for TorchRL: a `ProbabilisticActor` over a `MaskedCategorical`
+and a value operator, both on the ("agents", ...) keys of `ExplorationEnv`, sharing the trunk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.modules import MaskedCategorical, ProbabilisticActor
+
+from vorl_trl.env.observation import CHANNELS
+
+N_ACTIONS = 5
+OBS = ("agents", "observation")
+GOAL_VEC = ("agents", "goal_vec")
+MASK = ("agents", "action_mask")
+ACTION = ("agents", "action")
+LOGITS = ("agents", "logits")
+VALUE = ("agents", "state_value")
+HIDDEN = ("agents", "hidden")
+RNN = ("agents", "rnn_h")  # GRU state fed to the step
+NEXT_RNN = ("next", "agents", "rnn_h")  # GRU state after the step
+
+
+@dataclass
+class PolicyConfig:
+    """The network of the reactive branch.
+
+    `conv_channels`: 3x3 'valid' convolutions over the window (each shrinks it by 2 cells);
+    `hidden`: width of the fully connected layer that joins the window features with the goal
+    offset and the action mask; `gru`: a GRU cell of width `hidden` after it (recurrent memory,
+    off by default for speed); `obs_radius`: R_obs of the window the network was built for.
+    """
+
+    name: str = "epom"
+    conv_channels: list[int] = field(default_factory=lambda: [8, 16])
+    hidden: int = 128
+    gru: bool = False
+    obs_radius: int = 3
+
+    @property
+    def side(self) -> int:
+        return 2 * self.obs_radius + 1
+
+    def validate(self) -> PolicyConfig:
+        from vorl_trl.env.config import ConfigError
+
+        if self.side - 2 * len(self.conv_channels) < 1:
+            raise ConfigError(
+                f"policy.conv_channels: {len(self.conv_channels)} 3x3 convolutions do not fit a "
+                f"{self.side}x{self.side} window (obs_radius={self.obs_radius})"
+            )
+        if self.hidden < 1 or any(c < 1 for c in self.conv_channels):
+            raise ConfigError("policy.hidden and policy.conv_channels must be positive")
+        return self
+
+
+def goal_features(goal_vec: torch.Tensor) -> torch.Tensor:
+    """[M, 2] goal offset / (H, W) -> [M, 4]: the offset and its direction (offset / |offset|_1,
+    zero without a goal). The offset of a goal a few cells away is ~0.05 on a 64x64 map; the
+    direction makes "which move gets closer" linear in the input, which PPO otherwise struggles
+    to find before the policy collapses onto `stay`."""
+    direction = goal_vec / goal_vec.abs().sum(-1, keepdim=True).clamp_min(1e-6)
+    return torch.cat((goal_vec, direction), -1)
+
+
+class EpomTrunk(nn.Module):
+    """(observation [*, C, S, S], goal_vec [*, 2], action_mask [*, 5] [, h [*, hidden]]) ->
+    features [*, hidden] (and the next GRU state [*, hidden] when `cfg.gru`)."""
+
+    def __init__(self, cfg: PolicyConfig):
+        super().__init__()
+        self.cfg = cfg
+        layers: list[nn.Module] = []
+        cin, side = len(CHANNELS), cfg.side
+        for cout in cfg.conv_channels:
+            layers += [nn.Conv2d(cin, cout, 3), nn.ReLU()]
+            cin, side = cout, side - 2
+        self.conv = nn.Sequential(*layers, nn.Flatten())
+        self.fc = nn.Sequential(nn.Linear(cin * side * side + 4 + N_ACTIONS, cfg.hidden), nn.ReLU())
+        self.gru = nn.GRUCell(cfg.hidden, cfg.hidden) if cfg.gru else None
+
+    def forward(
+        self,
+        obs: torch.Tensor,
+        goal_vec: torch.Tensor,
+        mask: torch.Tensor,
+        h: torch.Tensor | None = None,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        lead = obs.shape[:-3]
+        x = self.conv(obs.reshape(-1, *obs.shape[-3:]))  # [M, F]
+        x = torch.cat(
+            (x, goal_features(goal_vec.reshape(-1, 2)), mask.reshape(-1, N_ACTIONS).float()), 1
+        )
+        x = self.fc(x)  # [M, hidden]
+        if self.gru is None:
+            return x.view(*lead, -1)
+        h = torch.zeros_like(x) if h is None else h.reshape(-1, x.shape[1])
+        x = self.gru(x, h)
+        return x.view(*lead, -1), x.view(*lead, -1)
+
+
+class EpomPolicy(nn.Module):
+    """Trunk + policy head (5 logits) + value head; `forward` gives masked logits and values."""
+
+    def __init__(self, cfg: PolicyConfig):
+        super().__init__()
+        self.cfg = cfg.validate()
+        self.trunk = EpomTrunk(cfg)
+        self.policy_head = nn.Linear(cfg.hidden, N_ACTIONS)
+        self.value_head = nn.Linear(cfg.hidden, 1)
+        for m in self.modules():
+            if isinstance(m, (nn.Linear, nn.Conv2d)):
+                nn.init.orthogonal_(m.weight, gain=2**0.5)
+                nn.init.zeros_(m.bias)
+        # A near-uniform first policy and a near-zero first value (CleanRL's init).
+        nn.init.orthogonal_(self.policy_head.weight, gain=0.01)
+        nn.init.orthogonal_(self.value_head.weight, gain=1.0)
+
+    def forward(
+        self,
+        obs: torch.Tensor,
+        goal_vec: torch.Tensor,
+        mask: torch.Tensor,
+        h: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """logits [*, 5] (-inf where mask is False), value [*, 1], next GRU state or None."""
+        out = self.trunk(obs, goal_vec, mask, h)
+        feat, h_next = out if self.cfg.gru else (out, None)
+        logits = masked_logits(self.policy_head(feat), mask)
+        return logits, self.value_head(feat), h_next
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs: torch.Tensor,
+        goal_vec: torch.Tensor,
+        mask: torch.Tensor,
+        h: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Deterministic actions [*] (argmax of the masked logits) and the next GRU state."""
+        logits, _, h_next = self(obs, goal_vec, mask, h)
+        return logits.argmax(-1), h_next
+
+
+def masked_logits(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """logits [*, 5] with -inf where mask [*, 5] is False (stay is always feasible)."""
+    return logits.masked_fill(~mask, float("-inf"))
+
+
+def make_actor_critic(
+    net: EpomPolicy,
+) -> tuple[ProbabilisticActor, TensorDictSequential, TensorDictModule]:
+    """TorchRL modules over the ("agents", ...) keys, sharing `net`'s trunk.
+
+    actor: observation, goal_vec, action_mask (+ rnn_h) -> hidden, logits, state_value, action,
+    action_log_prob (+ next rnn_h); one trunk pass gives both heads, so collected data already
+    holds V(s_t). critic: the same inputs -> state_value [*, 1] (for GAE). value_head: hidden ->
+    state_value, the critic of the PPO loss, which reads the hidden features the actor has just
+    written into the same tensordict (one trunk pass per minibatch instead of two).
+    """
+    in_keys = [OBS, GOAL_VEC, MASK] + ([RNN] if net.cfg.gru else [])
+    out_keys = [HIDDEN] + ([NEXT_RNN] if net.cfg.gru else [])
+    trunk = TensorDictModule(net.trunk, in_keys=in_keys, out_keys=out_keys)
+    head = TensorDictModule(net.policy_head, in_keys=[HIDDEN], out_keys=[LOGITS])
+    value_head = TensorDictModule(net.value_head, in_keys=[HIDDEN], out_keys=[VALUE])
+    actor = ProbabilisticActor(
+        TensorDictSequential(trunk, head, value_head),
+        in_keys={"logits": LOGITS, "mask": MASK},
+        out_keys=[ACTION],
+        distribution_class=MaskedCategorical,
+        return_log_prob=True,
+    )
+    critic = TensorDictSequential(trunk, value_head)
+    return actor, critic, value_head
+
+
+# ---------------------------------------------------------------------- checkpoints
+def default_checkpoint() -> Path:
+    """The checkpoint shipped inside the package (trained by `vorl-train`, see its JSON)."""
+    return Path(__file__).resolve().parent.parent / "assets" / "rl_policy.pt"
+
+
+def policy_config_from_dict(d: dict) -> PolicyConfig:
+    return PolicyConfig(**{k: v for k, v in d.items() if k in PolicyConfig.__dataclass_fields__})
+
+
+def load_policy(path: str | Path | None = None, device: str | torch.device = "cpu") -> EpomPolicy:
+    """The network of a `vorl-train` checkpoint (the shipped one when `path` is None), in eval
+    mode. Loaded with `weights_only=True`."""
+    path = Path(path) if path is not None else default_checkpoint()
+    ckpt = torch.load(path, map_location=device, weights_only=True)
+    net = EpomPolicy(policy_config_from_dict(ckpt["policy_config"])).to(device)
+    net.load_state_dict(ckpt["policy"])
+    return net.eval()
+
+
+def policy_config_dict(cfg: PolicyConfig) -> dict:
+    return asdict(cfg)

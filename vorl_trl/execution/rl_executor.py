@@ -1,0 +1,72 @@
+"""`executor=rl`: the trained reactive policy, deterministic (argmax of the masked logits).
+
+The executor reads only what a robot senses: its local window of the shared map around itself
+(`local_observation`), its goal offset and its action mask S_{i,t}; never the global map nor
+teammates beyond the window (SPEC section 4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from vorl_trl.env.observation import local_observation
+from vorl_trl.env.world import World
+from vorl_trl.execution.policy import EpomPolicy, load_policy
+from vorl_trl.planning.executor import REACTIVE, ExecOutput, Executor, register_executor
+
+
+@dataclass
+class RlExecutorConfig:
+    """`executor=rl`: `checkpoint` is a `vorl-train` checkpoint (null: the shipped one)."""
+
+    name: str = "rl"
+    checkpoint: str | None = None
+
+
+@register_executor
+class RlExecutor(Executor):
+    """Every robot takes the argmax of the policy's masked logits; branch = REACTIVE."""
+
+    name = "rl"
+
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        device: str | torch.device = "cpu",
+        net: EpomPolicy | None = None,
+    ):
+        self.device = torch.device(device)
+        self.net = net if net is not None else load_policy(checkpoint, self.device)
+        self.net.eval()
+        self.h: torch.Tensor | None = None  # [B, N, hidden] GRU state, when the net has one
+
+    def observation(self, world: World) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """window [B, N, 5, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
+        window, goal_vec = local_observation(
+            world.known, world.dyn_pos, world.robot_pos, world.goals, self.net.cfg.obs_radius
+        )
+        return window, goal_vec, world.action_mask()
+
+    def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
+        if not self.net.cfg.gru:
+            return
+        if self.h is None or self.h.shape[:2] != (world.B, world.N) or mask is None:
+            self.h = torch.zeros(world.B, world.N, self.net.cfg.hidden, device=self.device)
+        else:
+            self.h[mask.to(self.device)] = 0.0
+
+    def act(self, world: World) -> ExecOutput:
+        window, goal_vec, mask = self.observation(world)
+        if self.net.cfg.gru and self.h is None:
+            self.reset(world)
+        actions, h = self.net.act(
+            window.to(self.device), goal_vec.to(self.device), mask.to(self.device), self.h
+        )
+        if h is not None:
+            self.h = h
+        actions = actions.to(world.device)  # [B, N] long
+        branch = torch.full_like(actions, REACTIVE, dtype=torch.int8)
+        return ExecOutput(actions, branch)

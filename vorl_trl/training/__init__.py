@@ -1,0 +1,2 @@
+"""Training: PPO for the reactive policy (`ppo.train`, typed by `config.TrainConfig`), gate
+warm-start fitting."""

@@ -1,0 +1,133 @@
+"""Typed configuration of a PPO training run (`vorl-train`); no Hydra here.
+
+Frames are **agent-frames** (robot-steps): one env step of B worlds with N robots is B*N frames.
+`frames_per_batch` must be a multiple of B*N*workers (whole env steps of every world).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from vorl_trl.env.config import ConfigError, EnvConfig, resolve_device
+from vorl_trl.execution.policy import PolicyConfig
+
+# SPEC section 6: evaluation seeds start at 10 000; training seeds stay below.
+EVAL_SEED = 10_000
+
+
+def training_env() -> EnvConfig:
+    """SPEC section 5's training distribution: 64x64, 64 robots, p_occ ~ U[0.15, 0.45], nu=0.5,
+    horizon 512 (the default T_max of 64x64)."""
+    return EnvConfig(size=64, robots=64, dynamic_obstacles=32, p_occ=0.15, p_occ_max=0.45)
+
+
+@dataclass
+class CollectorConfig:
+    """`num_envs` worlds (B) per worker; `workers` > 1 runs a `MultiSyncCollector`."""
+
+    total_frames: int = 50_000_000
+    frames_per_batch: int = 65_536
+    num_envs: int = 16
+    workers: int = 1
+
+
+@dataclass
+class PPOConfig:
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2
+    epochs: int = 2
+    minibatch_size: int = 1_024  # agent-frames per gradient step (capped at frames_per_batch)
+    entropy_coef: float = 0.01
+    critic_coef: float = 0.5
+    loss_critic_type: str = "l2"
+    normalize_advantage: bool = True
+    lr: float = 1e-4
+    max_grad_norm: float = 0.5
+    anneal_lr: bool = False
+
+
+@dataclass
+class ShapingConfig:
+    """Reward terms added on top of the env's RewardConfig during training only
+    (`vorl_trl.training.envs.TrainExplorationEnv`).
+
+    `progress`: per cell of Manhattan progress in one step towards the goal the robot held before
+    the step (negative for a step away); 0 turns it off.
+    """
+
+    progress: float = 0.05
+
+
+@dataclass
+class EvalConfig:
+    """Periodic deterministic rollouts on fresh training-distribution worlds (seed < 10 000)."""
+
+    every_frames: int = 2_000_000  # 0: only at the end
+    num_envs: int = 4
+    max_steps: int | None = None  # None: full episodes (T_max)
+    seed: int = 5_000
+
+
+@dataclass
+class LoggerConfig:
+    tensorboard: bool = True
+    progress_bar: bool = True
+    checkpoint_every_frames: int = 2_000_000  # checkpoints/last.pt is always written at the end
+
+
+@dataclass
+class TrainConfig:
+    env: EnvConfig = field(default_factory=training_env)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    # an allocator option (a dataclass whose `name` is the registry key, as in the `allocator`
+    # group); None = `nearest` (vorl_trl.env.NearestFrontierGoals)
+    allocator: Any = None
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    seed: int = 0
+    device: str = "cpu"
+    # torch and numba threads. 1 by default: on a small shared CPU, 2 threads stall at every
+    # parallel op whenever another process holds a core (measured ~10x slower under load).
+    threads: int | None = 1
+    resume: str | None = None  # a checkpoints/last.pt to continue from
+
+    def validate(self) -> TrainConfig:
+        """Raise ConfigError (one line) on the first invalid field; returns self."""
+        self.env.validate()
+        self.policy.validate()
+        resolve_device(self.device)
+        c, p = self.collector, self.ppo
+        if self.policy.obs_radius != self.env.R_obs:
+            raise ConfigError(
+                f"policy.obs_radius={self.policy.obs_radius} differs from the env's R_obs={self.env.R_obs}"
+            )
+        if c.num_envs < 1 or c.workers < 1:
+            raise ConfigError("collector.num_envs and collector.workers must be at least 1")
+        step = c.num_envs * c.workers * self.env.robots
+        if c.frames_per_batch < step or c.frames_per_batch % step:
+            raise ConfigError(
+                f"collector.frames_per_batch={c.frames_per_batch} must be a multiple of "
+                f"num_envs*workers*robots={step} (agent-frames of one env step)"
+            )
+        if c.total_frames < c.frames_per_batch:
+            raise ConfigError("collector.total_frames must be at least frames_per_batch")
+        if p.minibatch_size < 1 or p.epochs < 1:
+            raise ConfigError("ppo.minibatch_size and ppo.epochs must be at least 1")
+        if p.loss_critic_type not in ("l1", "l2", "smooth_l1"):
+            raise ConfigError(
+                f"ppo.loss_critic_type must be l1, l2 or smooth_l1, got {p.loss_critic_type!r}"
+            )
+        if not 0 < p.gamma <= 1 or not 0 <= p.gae_lambda <= 1:
+            raise ConfigError("ppo.gamma must be in (0, 1] and ppo.gae_lambda in [0, 1]")
+        if self.seed < 0 or self.seed >= EVAL_SEED or self.eval.seed >= EVAL_SEED:
+            raise ConfigError(
+                f"training seeds must be in [0, {EVAL_SEED}) (evaluation uses >= {EVAL_SEED})"
+            )
+        if self.eval.num_envs < 1:
+            raise ConfigError("eval.num_envs must be at least 1")
+        return self

@@ -1,0 +1,346 @@
+"""PPO for the reactive policy, shaped like TorchRL's sota-implementations/ppo.
+
+One iteration reads top to bottom: collect `frames_per_batch` agent-frames -> expand the shared
+done to the robots -> GAE -> `epochs` passes of shuffled minibatches of robot-steps through
+`ClipPPOLoss` -> clip gradients -> Adam step -> log (TensorBoard `train/`, `eval/`, `time/`,
+metrics.json) -> checkpoint. Robots are batch entries: the data [B, T] with agents [B, T, N] is
+flattened to B*T*N robot-steps for the update.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.envs.utils import ExplorationType
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from tqdm import tqdm
+
+from vorl_trl.env.world import World
+from vorl_trl.execution.policy import GOAL_VEC, MASK, OBS, RNN, EpomPolicy, make_actor_critic
+from vorl_trl.execution.rl_executor import RlExecutor
+from vorl_trl.training.config import TrainConfig
+from vorl_trl.training.envs import EPISODE_REWARD, make_goal_provider, make_train_env
+from vorl_trl.training.transforms import expand_done_to_agents
+
+AGENT_KEYS = dict(
+    action=("agents", "action"),
+    sample_log_prob=("agents", "action_log_prob"),
+    value=("agents", "state_value"),
+    advantage=("agents", "advantage"),
+    value_target=("agents", "value_target"),
+    reward=("agents", "reward"),
+    done=("agents", "done"),
+    terminated=("agents", "terminated"),
+)
+# what the loss reads from a minibatch of robot-steps
+LOSS_KEYS = (OBS, GOAL_VEC, MASK, AGENT_KEYS["action"], AGENT_KEYS["sample_log_prob"],
+             AGENT_KEYS["advantage"], AGENT_KEYS["value_target"])  # fmt: skip
+
+
+# ---------------------------------------------------------------------- checkpoints
+def save_checkpoint(
+    path: Path,
+    net: EpomPolicy,
+    optim: torch.optim.Optimizer,
+    frames: int,
+    iteration: int,
+    cfg: TrainConfig,
+) -> None:
+    """weights, optimizer, counters and the config as plain containers (weights_only loadable)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save(
+        {
+            "policy": net.state_dict(),
+            "optimizer": optim.state_dict(),
+            "frames": int(frames),
+            "iteration": int(iteration),
+            "config": asdict(cfg),
+            "policy_config": asdict(cfg.policy),
+        },
+        tmp,
+    )
+    tmp.replace(path)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    return torch.load(Path(path), map_location="cpu", weights_only=True)
+
+
+# ---------------------------------------------------------------------- evaluation
+@torch.no_grad()
+def evaluate(cfg: TrainConfig, net: EpomPolicy, world_offset: int = 0) -> dict[str, float]:
+    """Deterministic rollouts (argmax) of `eval.num_envs` fresh training-distribution worlds,
+    the evaluator's loop (act -> step -> reassign); SPEC section 2 metrics averaged."""
+    world = World(
+        cfg.env, cfg.eval.num_envs, seed=cfg.eval.seed, device=cfg.device, world_offset=world_offset
+    )
+    goals = make_goal_provider(cfg.allocator, cfg.env)
+    executor = RlExecutor(net=net, device=cfg.device)
+    goals.update(world)
+    executor.reset(world)
+    steps = cfg.eval.max_steps or world.T
+    reached = torch.zeros((), device=world.device)
+    for _ in range(steps):
+        if bool(world.done.all()):
+            break
+        active = ~world.done
+        info = world.step(executor.act(world).actions)
+        reached += (info.reached & active.unsqueeze(1)).sum()
+        goals.update(world)
+    net.train()
+    m = world.episode_metrics()
+    robot_steps = (m["steps"].sum() * world.N).clamp_min(1)
+    return {
+        "eval/success_rate": m["success"].float().mean().item(),
+        "eval/el_all": m["el_all"].float().mean().item(),
+        "eval/coverage": m["coverage"].mean().item(),
+        "eval/overlap": m["overlap"].mean().item(),
+        "eval/collisions_per_robot_step": (m["collisions"].sum() / robot_steps).item(),
+        "eval/goal_reach_rate": (reached / robot_steps).item(),
+    }
+
+
+# ---------------------------------------------------------------------- training
+def make_collector(cfg: TrainConfig, actor, start_frames: int):
+    """`Collector` (workers=1) or `MultiSyncCollector`; frames counted in env batch entries
+    (one world-step each) = agent-frames / N."""
+    c, N = cfg.collector, cfg.env.robots
+    offset = start_frames // N  # fresh world ids on resume
+    env_fns = [
+        functools.partial(
+            make_train_env, cfg.env, cfg.policy, cfg.allocator, cfg.shaping.progress,
+            c.num_envs, cfg.seed, offset + w * c.num_envs, cfg.device,
+        )
+        for w in range(c.workers)
+    ]  # fmt: skip
+    kwargs = dict(
+        frames_per_batch=c.frames_per_batch // N,
+        # whole batches: the last one may overshoot total_frames
+        total_frames=-(-(c.total_frames - start_frames) // c.frames_per_batch)
+        * c.frames_per_batch
+        // N,
+        device=cfg.device,
+        exploration_type=ExplorationType.RANDOM,
+        trust_policy=True,
+        auto_register_policy_transforms=False,
+    )
+    if c.workers == 1:
+        return Collector(env_fns[0](), actor, **kwargs)
+    return MultiSyncCollector(env_fns, actor, cat_results="stack", **kwargs)
+
+
+def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
+    """Run PPO; writes run_dir/{checkpoints/last.pt, metrics.json, tb/}. Returns the summary."""
+    cfg.validate()
+    run_dir = Path(run_dir)
+    if cfg.threads:
+        _set_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    N, p = cfg.env.robots, cfg.ppo
+    minibatch = min(p.minibatch_size, cfg.collector.frames_per_batch)
+
+    net = EpomPolicy(cfg.policy).to(cfg.device)
+    actor, critic, value_head = make_actor_critic(net)
+    # The loss's critic is the value head alone: it reads the hidden features that the actor
+    # wrote into the minibatch when the loss evaluated the policy (one trunk pass, not two).
+    loss_module = ClipPPOLoss(
+        actor, value_head, clip_epsilon=p.clip_epsilon, entropy_coeff=p.entropy_coef,
+        critic_coeff=p.critic_coef, loss_critic_type=p.loss_critic_type,
+        normalize_advantage=p.normalize_advantage,
+    )  # fmt: skip
+    loss_module.set_keys(**AGENT_KEYS)
+    # No value network inside GAE: V(s_t) comes with the data (the actor's value head) and the
+    # loop computes V(s_t+1) once, so the trunk runs once per frame here.
+    gae = GAE(gamma=p.gamma, lmbda=p.gae_lambda, value_network=None, average_gae=False)
+    gae.set_keys(**{k: AGENT_KEYS[k] for k in ("advantage", "value_target", "value", "reward",
+                                                "done", "terminated")})  # fmt: skip
+    optim = torch.optim.Adam(loss_module.parameters(), lr=p.lr)
+
+    frames, iteration, history = 0, 0, []
+    if cfg.resume:
+        ckpt = load_checkpoint(cfg.resume)
+        net.load_state_dict(ckpt["policy"])
+        optim.load_state_dict(ckpt["optimizer"])
+        frames, iteration = int(ckpt["frames"]), int(ckpt["iteration"])
+        old = run_dir / "metrics.json"
+        if old.is_file():
+            history = [
+                h for h in json.loads(old.read_text()).get("history", []) if h["frames"] <= frames
+            ]
+    for group in optim.param_groups:
+        group["lr"] = p.lr
+    if frames >= cfg.collector.total_frames:
+        return {"frames": frames, "iteration": iteration, "note": "nothing to do"}
+
+    writer = _writer(run_dir) if cfg.logger.tensorboard else None
+    collector = make_collector(cfg, actor, frames)
+    bar = tqdm(
+        total=cfg.collector.total_frames,
+        initial=frames,
+        unit="frame",
+        unit_scale=True,
+        disable=not cfg.logger.progress_bar,
+        dynamic_ncols=True,
+    )
+    start_frames, wall0 = frames, time.perf_counter()
+    next_eval = _next_multiple(frames, cfg.eval.every_frames)
+    next_ckpt = _next_multiple(frames, cfg.logger.checkpoint_every_frames)
+    total_iters = (cfg.collector.total_frames - frames) // cfg.collector.frames_per_batch
+    t_collect0 = time.perf_counter()
+    for data in collector:
+        # ---- collect
+        t_collect = time.perf_counter() - t_collect0
+        t_update0 = time.perf_counter()
+        batch_frames = data.numel() * N
+        frames += batch_frames
+        iteration += 1
+        if p.anneal_lr:
+            frac = 1.0 - (iteration - 1) / max(total_iters + iteration - 1, 1)
+            for group in optim.param_groups:
+                group["lr"] = p.lr * frac
+
+        # ---- GAE on robot-level flags
+        expand_done_to_agents(data, N)
+        with torch.no_grad():
+            critic(data.get("next"))  # V(s_t+1); V(s_t) came with the data
+            gae(data)
+        flat = TensorDict({"agents": data.get("agents").reshape(-1)}, batch_size=[batch_frames])
+        flat = flat.select(*LOSS_KEYS, *([RNN] if cfg.policy.gru else []))
+
+        # ---- minibatch epochs
+        stats: dict[str, list[torch.Tensor]] = {}
+        for _ in range(p.epochs):
+            for idx in torch.randperm(batch_frames, device=flat.device).split(minibatch):
+                out = loss_module(flat[idx])
+                loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                optim.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(
+                    loss_module.parameters(), p.max_grad_norm
+                )
+                optim.step()
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
+                            "kl_approx", "clip_fraction", "explained_variance"):  # fmt: skip
+                    stats.setdefault(key, []).append(out[key].detach())
+                stats.setdefault("grad_norm", []).append(grad_norm.detach())
+        if cfg.collector.workers > 1:
+            collector.update_policy_weights_()
+        t_update = time.perf_counter() - t_update0
+
+        # ---- log
+        row = {"frames": frames, "iteration": iteration}
+        row.update({f"train/{k}": torch.stack(v).float().mean().item() for k, v in stats.items()})
+        row["train/approx_kl"] = row.pop("train/kl_approx")
+        row.update(_rollout_stats(data))
+        row["train/lr"] = optim.param_groups[0]["lr"]
+        row["time/collect_s"], row["time/update_s"] = t_collect, t_update
+        row["time/frames_per_s"] = batch_frames / (t_collect + t_update)
+        row["time/collect_frames_per_s"] = batch_frames / max(t_collect, 1e-9)
+        row["time/update_frames_per_s"] = batch_frames / max(t_update, 1e-9)
+        row["time/wall_s"] = time.perf_counter() - wall0
+        done = frames >= cfg.collector.total_frames
+        if done or (cfg.eval.every_frames and frames >= next_eval):
+            t_eval0 = time.perf_counter()
+            row.update(evaluate(cfg, net, world_offset=iteration * cfg.eval.num_envs))
+            row["time/eval_s"] = time.perf_counter() - t_eval0
+            next_eval = _next_multiple(frames, cfg.eval.every_frames)
+        history.append(row)
+        if writer is not None:
+            for key, value in row.items():
+                if "/" in key:
+                    writer.add_scalar(key, value, frames)
+        _write_metrics(run_dir, cfg, history, frames, start_frames, wall0)
+        if done or frames >= next_ckpt:
+            save_checkpoint(run_dir / "checkpoints" / "last.pt", net, optim, frames, iteration, cfg)
+            next_ckpt = _next_multiple(frames, cfg.logger.checkpoint_every_frames)
+        bar.update(batch_frames)
+        bar.set_postfix(
+            reward=f"{row['train/reward']:.4f}", goals=f"{row['train/goal_reach_rate']:.3f}"
+        )
+        t_collect0 = time.perf_counter()
+
+    collector.shutdown()
+    bar.close()
+    if writer is not None:
+        writer.close()
+    save_checkpoint(run_dir / "checkpoints" / "last.pt", net, optim, frames, iteration, cfg)
+    return _write_metrics(run_dir, cfg, history, frames, start_frames, wall0)
+
+
+# ---------------------------------------------------------------------- helpers
+def _rollout_stats(data: TensorDict) -> dict[str, float]:
+    """Per-robot reward, goal-reach rate (goals reached per robot-step) and finished episodes."""
+    nxt = data.get("next")
+    reward = nxt.get(("agents", "reward"))
+    row = {
+        "train/reward": reward.mean().item(),
+        "train/goal_reach_rate": nxt.get(("agents", "reached")).float().mean().item(),
+    }
+    done = nxt.get("done").squeeze(-1)  # [B, T]
+    if bool(done.any()):
+        ep_reward = nxt.get(EPISODE_REWARD)[done]  # [E, N, 1]
+        row["train/episode_reward"] = ep_reward.mean().item()
+        row["train/episode_success"] = nxt.get("terminated").squeeze(-1)[done].float().mean().item()
+        row["train/episodes"] = float(done.sum().item())
+    return row
+
+
+def _set_threads(n: int) -> None:
+    """torch intra-op threads and the env's numba kernels' threads (both would otherwise stall
+    at their barriers whenever another process holds a core)."""
+    torch.set_num_threads(n)
+    try:
+        import numba
+
+        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    except ImportError:  # pragma: no cover - numba is a dependency
+        pass
+
+
+def _next_multiple(frames: int, every: int) -> int:
+    return (frames // every + 1) * every if every > 0 else 1 << 62
+
+
+def _writer(run_dir: Path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(log_dir=str(run_dir / "tb"))
+
+
+def _write_metrics(
+    run_dir: Path,
+    cfg: TrainConfig,
+    history: list[dict],
+    frames: int,
+    start_frames: int,
+    wall0: float,
+) -> dict:
+    """metrics.json: the config, every iteration's row and a summary of the last one."""
+    wall = time.perf_counter() - wall0
+    last = history[-1] if history else {}
+    summary = {
+        "frames": frames,
+        "frames_unit": "agent-frames (robot-steps)",
+        "iterations": last.get("iteration", 0),
+        "wall_s_this_sitting": wall,
+        "frames_per_s_this_sitting": (frames - start_frames) / max(wall, 1e-9),
+        "last": last,
+    }
+    last_eval = next((h for h in reversed(history) if "eval/success_rate" in h), None)
+    if last_eval is not None:
+        summary["last_eval"] = {k: v for k, v in last_eval.items() if k.startswith("eval/")}
+    run_dir.mkdir(parents=True, exist_ok=True)
+    payload = {"summary": summary, "config": asdict(cfg), "history": history}
+    tmp = run_dir / "metrics.json.tmp"
+    tmp.write_text(json.dumps(payload, indent=1))
+    tmp.replace(run_dir / "metrics.json")
+    return summary
