@@ -135,3 +135,38 @@ def test_train_env__redraws_worlds_explored_at_reset():
     env = TrainExplorationEnv(cfg, 8, seed=0)
     td = env.reset()
     assert not td["done"].any() and not env.world.done.any()
+
+
+def test_train_env__gru_state_carries_over_steps_and_resets_with_the_world():
+    from torchrl.collectors import Collector
+
+    from vorl_trl.execution.policy import PolicyConfig, make_actor_critic
+    from vorl_trl.training.envs import make_train_env
+
+    pc = PolicyConfig(gru=True)
+    env = make_train_env(
+        EnvConfig(size=10, robots=2, dynamic_obstacles=1, max_steps=6), pc, None, 0.05, 3, 0
+    )
+    actor, _, _ = make_actor_critic(EpomPolicy(pc))
+    collector = Collector(env, actor, frames_per_batch=30, total_frames=30, trust_policy=True,
+                          auto_register_policy_transforms=False)  # fmt: skip
+    data = next(iter(collector))
+    collector.shutdown()
+    h, h_next = data["agents", "rnn_h"], data["next", "agents", "rnn_h"]  # [B, T, N, hidden]
+    done = data["next", "done"].squeeze(-1)[:, :-1]  # [B, T-1]
+    assert h[:, 0].abs().max() == 0 and h_next.abs().max() > 0
+    assert torch.equal(h[:, 1:][~done], h_next[:, :-1][~done])
+    assert done.any() and h[:, 1:][done].abs().max() == 0
+
+
+def test_export__writes_a_loadable_slim_checkpoint_json_and_curve(first_run, tmp_path):
+    from vorl_trl.training.export import export_run
+
+    run_dir, _ = first_run
+    pt = export_run(run_dir, "vorl-train ...", tmp_path, acceptance={"sr": 0.5})
+    ckpt = torch.load(pt, weights_only=True)
+    assert "optimizer" not in ckpt and ckpt["frames"] == 128
+    info = json.loads(pt.with_suffix(".json").read_text())
+    assert info["command"] == "vorl-train ..." and info["acceptance"] == {"sr": 0.5}
+    assert (tmp_path / "rl_policy_curve.png").stat().st_size > 0
+    assert load_policy(pt).cfg.obs_radius == 3

@@ -1,0 +1,67 @@
+"""Ship a `vorl-train` run as the package's default policy (vorl_trl/assets/).
+
+    python -m vorl_trl.training.export RUN_DIR --command "vorl-train ..." [--acceptance FILE.json]
+
+writes rl_policy.pt (weights, policy config, train config, frame counter; no optimizer state),
+rl_policy.json (the command, frames, wall time, final training/eval metrics, config) and
+rl_policy_curve.png (training curve from RUN_DIR/metrics.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from vorl_trl.execution.policy import default_checkpoint
+from vorl_trl.training.curves import plot_training_curve
+
+
+def export_run(run_dir: str | Path, command: str, out_dir: str | Path | None = None,
+               acceptance: dict | None = None) -> Path:  # fmt: skip
+    """Write the three asset files from run_dir; returns the .pt path."""
+    run_dir = Path(run_dir)
+    out_pt = Path(out_dir) / "rl_policy.pt" if out_dir else default_checkpoint()
+    out_pt.parent.mkdir(parents=True, exist_ok=True)
+    ckpt = torch.load(run_dir / "checkpoints" / "last.pt", map_location="cpu", weights_only=True)
+    slim = {k: ckpt[k] for k in ("policy", "policy_config", "config", "frames", "iteration")}
+    torch.save(slim, out_pt)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    history = metrics["history"]
+    sittings = [h["time/wall_s"] for i, h in enumerate(history)
+                if i + 1 == len(history) or history[i + 1]["time/wall_s"] < h["time/wall_s"]]  # fmt: skip
+    info = {
+        "command": command,
+        "frames": ckpt["frames"],
+        "frames_unit": "agent-frames (robot-steps)",
+        "iterations": ckpt["iteration"],
+        "train_wall_s": round(sum(sittings), 1),
+        "sittings": len(sittings),
+        "last": metrics["summary"].get("last", {}),
+        "last_eval": metrics["summary"].get("last_eval", {}),
+        "acceptance": acceptance or {},
+        "config": ckpt["config"],
+    }
+    out_pt.with_suffix(".json").write_text(json.dumps(info, indent=1) + "\n")
+    plot_training_curve(run_dir / "metrics.json", out_pt.with_name("rl_policy_curve.png"),
+                        title=f"shipped reactive policy: {ckpt['frames'] / 1e6:.1f}M agent-frames")  # fmt: skip
+    return out_pt
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("run_dir")
+    p.add_argument("--command", required=True, help="the exact vorl-train command(s) of the run")
+    p.add_argument("--out-dir", default=None, help="default: vorl_trl/assets/")
+    p.add_argument("--acceptance", default=None, help="a JSON file of acceptance results to embed")
+    a = p.parse_args(argv)
+    acc = json.loads(Path(a.acceptance).read_text()) if a.acceptance else None
+    print(export_run(a.run_dir, a.command, a.out_dir, acc))
+
+
+if __name__ == "__main__":
+    main()
