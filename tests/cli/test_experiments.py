@@ -16,7 +16,8 @@ from omegaconf import OmegaConf
 from vorl_trl.cli import evaluate as cli
 from vorl_trl.cli import report as report_cli
 from vorl_trl.evaluation.components import allocator_registry, executor_registry
-from vorl_trl.evaluation.experiment import expand
+from vorl_trl.evaluation.experiment import check_experiment, expand
+from vorl_trl.evaluation.tables import load_reference, paper_row
 
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
@@ -103,6 +104,19 @@ def test_experiment__smoke_preset_writes_rows_tables_plots_and_configs(
         r["setting"] for r in rows
     )
     assert "[4/4]" in out and "smoke: 4 settings" in out
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_experiment__preset_expands_to_its_settings_and_finds_the_papers_rows(name):
+    cfg, err = _preset_settings(name)
+    if cfg is None:
+        pytest.skip(f"+experiment={name}: {err}")
+    check_experiment(cfg.experiment)
+    specs = expand(cfg.experiment)
+    assert len(specs) == PRESETS[name][0]
+    if cfg.experiment.reference and name != "allocator_scaling":  # Fig. 4: two numbers only
+        rows = load_reference(cfg.experiment.reference)
+        assert all(paper_row(rows, s.paper) is not None for s in specs)
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
