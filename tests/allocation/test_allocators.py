@@ -24,8 +24,9 @@ from vorl_trl.allocation import (
 )
 from vorl_trl.allocation.allocators import hungarian_assign, window_overlap
 from vorl_trl.allocation.base import approach_goals, observe_dynamic_marks
-from vorl_trl.allocation.distances import frontier_distances
+from vorl_trl.allocation.distances import frontier_distances, voronoi_distances
 from vorl_trl.allocation.frontiers import frontier_cells, frontier_clusters
+from vorl_trl.allocation.scoring import voronoi_partition
 from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.planning import UNREACHABLE
@@ -249,3 +250,36 @@ def test_frontier_distances__numba_equals_torch(seed):
     b = frontier_distances(free, src, valid, fr.flat, fr.valid, backend="torch")
     assert torch.equal(a, b)
     assert (a[~valid] == UNREACHABLE).all()
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), K=st.integers(1, 5))
+def test_voronoi_distances__one_search_equals_per_robot_partition(seed, K):
+    gen = torch.Generator().manual_seed(seed)
+    B, H, W = 3, 9, 11
+    free = torch.rand(B, H, W, generator=gen) > 0.3
+    src = torch.stack(
+        (torch.randint(0, 3, (B, K), generator=gen), torch.randint(0, 3, (B, K), generator=gen)), -1
+    )
+    valid = torch.rand(B, K, generator=gen) > 0.2
+    fr = frontier_cells(free & (torch.rand(B, H, W, generator=gen) < 0.3))
+    d = frontier_distances(free, src, valid, fr.flat, fr.valid)
+    owner = voronoi_partition(d, fr.valid)
+    for backend in ("numba", "torch"):
+        dist, got = voronoi_distances(free, src, valid, fr.flat, fr.valid, backend=backend)
+        assert torch.equal(got, owner)  # sources crowd a 3x3 corner: many ties and shared cells
+        assert torch.equal(dist, torch.where(owner >= 0, d.amin(1), UNREACHABLE))
+
+
+def test_frontier_distances__nearest_only_keeps_the_nearest():
+    gen = torch.Generator().manual_seed(0)
+    free = torch.rand(4, 12, 12, generator=gen) > 0.3
+    src = torch.randint(0, 12, (4, 3, 2), generator=gen)
+    valid = torch.ones(4, 3, dtype=torch.bool)
+    fr = frontier_cells(free & (torch.rand(4, 12, 12, generator=gen) < 0.2))
+    full = frontier_distances(free, src, valid, fr.flat, fr.valid)
+    near = frontier_distances(free, src, valid, fr.flat, fr.valid, nearest_only=True)
+    nearest = full.amin(-1, keepdim=True)
+    at_min = (full == nearest) & (nearest < UNREACHABLE)
+    assert torch.equal(torch.where(at_min, near, 0), torch.where(at_min, full, 0))
+    assert ((near == full) | (near == UNREACHABLE)).all()

@@ -30,8 +30,10 @@ from vorl_trl.allocation.scoring import (
     fidelity_weights,
     minmax_normalize,
     repulsion,
+    repulsion_at,
     repulsion_kernel,
-    repulsion_rows,
+    segment_best,
+    segment_minmax_normalize,
     utility,
     voronoi_partition,
 )
@@ -210,7 +212,7 @@ def test_local_distances__equal_bounded_bfs(seed, radius):
 
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 10_000), N=st.integers(1, 5))
-def test_repulsion_rows__equal_dense_eq5(seed, N):
+def test_repulsion_at__equals_dense_eq5(seed, N):
     gen = torch.Generator().manual_seed(seed)
     B, H, W, R = 2, 8, 9, 3
     free = torch.rand(B, H, W, generator=gen) > 0.25
@@ -225,15 +227,71 @@ def test_repulsion_rows__equal_dense_eq5(seed, N):
     has = goals[..., 0] >= 0
     every = torch.ones(B, N, dtype=torch.bool)
     dense = repulsion(
-        local_distances(free, pos, every, fr.cells, R),
-        local_distances(free, goals, has, fr.cells, R),
-        R,
-        1.5,
-        2.5,
-        0.7,
-    )
+        local_distances(free, pos, every, fr.cells, R), local_distances(free, goals, has, fr.cells, R),
+        R, 1.5, 2.5, 0.7,
+    )  # fmt: skip
     k_pos = repulsion_kernel(window_distances(free, pos, every, R), R, 1.5)
     k_goal = repulsion_kernel(window_distances(free, goals, has, R), R, 2.5)
-    bi, ii = torch.ones(B, N, dtype=torch.bool).nonzero(as_tuple=True)
-    rows = repulsion_rows(k_pos, k_goal, pos, goals, fr.cells, fr.flat, (bi, ii), 0.7, H, W)
-    assert torch.allclose(rows, dense[bi, ii], atol=1e-5)
+    pb, pi, pf = (fr.valid.unsqueeze(1) & every.unsqueeze(2)).nonzero(as_tuple=True)
+    got = repulsion_at(
+        k_pos, k_goal, pos, goals, fr.cells, fr.flat, fr.valid, (pb, pi, pf), 0.7, (H, W)
+    )
+    assert torch.allclose(got, dense[pb, pi, pf], atol=1e-5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_segment_versions__equal_dense(seed):
+    gen = torch.Generator().manual_seed(seed)
+    M, F = 4, 6
+    x = torch.randint(0, 4, (M, F), generator=gen).float()  # small ints: ties and constant rows
+    mask = torch.rand(M, F, generator=gen) < 0.6
+    seg, item = mask.nonzero(as_tuple=True)
+    flat = segment_minmax_normalize(x[seg, item], seg, M)
+    assert torch.equal(flat, minmax_normalize(x, mask)[seg, item])
+    assert segment_best(x[seg, item], seg, item, M).tolist() == best_candidate(x, mask).tolist()
+
+
+def _dense_coupled(world, need, p, cfg):
+    """The allocator written densely from the reference functions, one [B, N, F] tensor each."""
+    B, N = need.shape
+    fr = frontier_cells(world.frontier)
+    free = world.known == 1
+    every = torch.ones(B, N, dtype=torch.bool)
+    d = frontier_distances(free, world.robot_pos, every, fr.flat, fr.valid)
+    owner = voronoi_partition(d, fr.valid)
+    cand = candidate_sets(d, owner.unsqueeze(1), torch.arange(N).view(1, N), fr.valid.unsqueeze(1))
+    u = utility(world.known, fr.cells, world.cfg.sense_radius).unsqueeze(1).expand(B, N, -1)
+    R = cfg.repulsion_radius
+    has = world.goals[..., 0] >= 0
+    r = repulsion(
+        local_distances(free, world.robot_pos, every, fr.cells, R),
+        local_distances(free, world.goals, has, fr.cells, R), R, cfg.sigma_x, cfg.sigma_g, cfg.beta,
+    )  # fmt: skip
+    lam, rho = fidelity_weights(p, cfg.lambda0, cfg.lambda1, cfg.rho0, cfg.rho1)
+    phi = coupled_score(
+        minmax_normalize(u, cand), minmax_normalize(d, cand), minmax_normalize(r, cand),
+        lam.unsqueeze(-1), rho.unsqueeze(-1),
+    )  # fmt: skip
+    index = torch.where(need, best_candidate(phi, cand), -1)
+    picked = fr.cells.gather(1, index.clamp_min(0).unsqueeze(-1).expand(B, N, 2))
+    return torch.where((index >= 0).unsqueeze(-1), picked, -1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_coupled_allocator__equals_the_dense_reference(seed):
+    from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
+    from vorl_trl.planning.astar import AstarExecutor
+
+    world = World(EnvConfig(size=24, robots=5, dynamic_obstacles=4), 6, seed=seed)
+    goals, ex = NearestFrontierGoals(), AstarExecutor()
+    goals.update(world)
+    for _ in range(8):  # a mid-episode map with previous goals and robots near each other
+        world.step(ex.act(world).actions)
+        goals.update(world)
+    gen = torch.Generator().manual_seed(seed)
+    need = torch.rand(6, 5, generator=gen) < 0.7
+    p = torch.rand(6, 5, generator=gen)
+    cfg = CoupledAllocatorConfig(lambda0=0.7, lambda1=1.3, rho0=0.9, rho1=2.0)
+    got = CoupledAllocator(cfg).assign(world, need, p)
+    assert torch.equal(got, _dense_coupled(world, need, p, cfg))

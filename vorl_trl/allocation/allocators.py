@@ -19,21 +19,20 @@ from vorl_trl.allocation.base import (
     nearest_index,
     register_allocator,
 )
-from vorl_trl.allocation.distances import window_distances
+from vorl_trl.allocation.distances import frontier_distances, voronoi_distances, window_distances
 from vorl_trl.allocation.frontiers import frontier_clusters
 from vorl_trl.allocation.scoring import (
-    best_candidate,
-    candidate_sets,
     coupled_score,
     fidelity_weights,
-    minmax_normalize,
+    repulsion_at,
     repulsion_kernel,
-    repulsion_rows,
+    segment_best,
+    segment_minmax_normalize,
     utility,
-    voronoi_partition,
 )
 from vorl_trl.env.dynamics import FREE
 from vorl_trl.env.world import World
+from vorl_trl.planning.distance import UNREACHABLE
 
 _INT_MAX = torch.iinfo(torch.int64).max
 
@@ -52,6 +51,7 @@ class GreedyAllocatorConfig(AllocatorConfig):
 class GreedyAllocator(FrontierAllocator):
     name = "greedy"
     config_class = GreedyAllocatorConfig
+    nearest_only = True
 
     def choose(self, rnd: Round) -> torch.Tensor:
         return nearest_index(rnd.d, rnd.reach)
@@ -149,36 +149,42 @@ class AuctionAllocator(FrontierAllocator):
     def choose(self, rnd: Round) -> torch.Tensor:
         world, need, fr = rnd.world, rnd.need, rnd.fr
         B, N, F = rnd.d.shape
+        dev = need.device
         radius = self.cfg.discount_radius
         radius = world.cfg.sense_radius if radius is None else radius
-        reach = rnd.reach
         u = utility(world.known, fr.cells, world.cfg.sense_radius)  # [B, F]
         keep = ~need & (world.goals[..., 0] >= 0)  # goals already sold
         cover = window_overlap(fr.cells, world.goals, radius) * keep.unsqueeze(2)  # [B, N, F]
         u = u * (1.0 - cover).prod(1)
-        avail = fr.valid & ~rnd.held()
-        pending = need & reach.any(-1)
-        index = torch.full((B, N), -1, dtype=torch.long, device=need.device)
-        d = rnd.d.float()
-        rows = torch.arange(B, device=need.device)
-        for _ in range(N):
-            if not bool(pending.any()):
-                break
-            open_ = reach & avail.unsqueeze(1)
-            allowed = torch.where(open_.any(-1, keepdim=True), open_, reach) & pending.unsqueeze(2)
-            bid = torch.where(allowed, self.cfg.utility_weight * u.unsqueeze(1) - d, -torch.inf)
-            flat = bid.view(B, N * F)
-            best = flat.amax(1, keepdim=True)
-            has = allowed.view(B, -1).any(1)  # [B]
-            first = (allowed.view(B, -1) & (flat == best)).to(torch.uint8).argmax(1)
-            i, f = first // F, first % F
-            index[rows[has], i[has]] = f[has]
-            pending[rows[has], i[has]] = False
-            avail[rows[has], f[has]] = False
-            won = fr.cells[rows, f].unsqueeze(1)  # [B, 1, 2]
-            u = u * torch.where(
-                has.unsqueeze(1), 1.0 - window_overlap(fr.cells, won, radius)[:, 0], 1.0
+        avail = fr.valid & ~rnd.held()  # [B, F] unsold
+        bi, ii = need.nonzero(as_tuple=True)  # one row per due robot, ordered by (world, robot)
+        reach = rnd.reach[bi, ii]  # [M, F]
+        d = rnd.d[bi, ii].float()
+        pending = reach.any(1)  # [M]
+        choice = torch.full((bi.shape[0],), -1, dtype=torch.long, device=dev)
+        big = torch.iinfo(torch.int64).max
+        while bool(pending.any()):  # one sale per world and round; at most N rounds
+            pr = pending.nonzero().squeeze(1)  # [P] bidders
+            wb = bi[pr]
+            open_ = reach[pr] & avail[wb]
+            allowed = torch.where(open_.any(1, keepdim=True), open_, reach[pr])  # sold out: share
+            bid = torch.where(allowed, self.cfg.utility_weight * u[wb] - d[pr], -torch.inf)
+            top, f = bid.max(1)  # each bidder's best frontier (ties: the lower index)
+            best = torch.full((B,), -torch.inf, device=dev).scatter_reduce(0, wb, top, "amax")
+            key = torch.where(top == best[wb], pr, big)  # the world's highest bid, lower robot
+            win = torch.full((B,), big, dtype=torch.long, device=dev).scatter_reduce(
+                0, wb, key, "amin"
             )
+            sold = win < big
+            rows, wins = sold.nonzero().squeeze(1), win[sold]  # worlds with a sale, winning rows
+            got = f[torch.searchsorted(pr, wins)]
+            choice[wins] = got
+            pending[wins] = False
+            avail[rows, got] = False
+            won = fr.cells[rows, got].unsqueeze(1)  # [K, 1, 2]
+            u[rows] = u[rows] * (1.0 - window_overlap(fr.cells[rows], won, radius)[:, 0])
+        index = torch.full((B, N), -1, dtype=torch.long, device=dev)
+        index[bi, ii] = choice
         return index
 
 
@@ -250,13 +256,16 @@ class CoupledAllocatorConfig(AllocatorConfig):
 
     name: str = "coupled"
     repulsion_radius: int = 3  # R_u (paper)
-    sigma_x: float = 2.0  # range of the pose term of eq. 5 (cells)
-    sigma_g: float = 2.0  # range of the target term of eq. 5 (cells)
-    beta: float = 1.0  # target term / pose term
-    lambda0: float = 0.5  # distance weight at p = 1
-    lambda1: float = 1.0  # added distance weight at p = 0
-    rho0: float = 0.5  # repulsion weight at p = 1
-    rho1: float = 1.0  # added repulsion weight at p = 0
+    sigma_x: float = 2.0  # range of the teammate-position term of eq. 5 (cells)
+    sigma_g: float = 2.0  # range of the teammate-goal term of eq. 5 (cells)
+    beta: float = 1.0  # goal term / position term
+    # With u, d, r normalized over the candidates, distance has to outweigh utility for short
+    # tours: lambda0 in {4, 8} gave the shortest EL of {0.5, 1, 2, 4, 8} on 40x40/4 robots and
+    # 80x80/16 robots with the astar executor (utility then breaks near-ties).
+    lambda0: float = 4.0  # distance weight at p = 1
+    lambda1: float = 4.0  # added distance weight at p = 0
+    rho0: float = 1.0  # repulsion weight at p = 1
+    rho1: float = 2.0  # added repulsion weight at p = 0
 
 
 @dataclass
@@ -272,39 +281,52 @@ class CoupledAllocator(FrontierAllocator):
     config_class = CoupledAllocatorConfig
     uses_fidelity = True
 
-    def sources(self, world: World, need: torch.Tensor) -> torch.Tensor:
-        # The Voronoi partition needs every robot's distances in a world with a robot due.
-        return need.any(1, keepdim=True).expand_as(need)
+    def sources(self, world: World, need: torch.Tensor) -> None:
+        return None  # one multi-source search per world instead (see `choose`)
 
     def choose(self, rnd: Round) -> torch.Tensor:
         cfg, world, fr = self.cfg, rnd.world, rnd.fr
-        B, N, F = rnd.d.shape
-        H, W = world.H, world.W
-        bi, ii = rnd.need.nonzero(as_tuple=True)  # one row per due robot: [M]
-        owner = voronoi_partition(rnd.d, fr.valid)  # [B, F]
-        d = rnd.d[bi, ii]  # [M, F]
-        cand = candidate_sets(d, owner[bi], ii, fr.valid[bi])
-        u = utility(world.known, fr.cells, world.cfg.sense_radius)[bi]  # [M, F]
+        B, N, dev = world.B, world.N, world.device
         free = world.known == FREE
+        bi, ii = rnd.need.nonzero(as_tuple=True)  # one row per due robot: [M]
+        M = bi.shape[0]
+        row = torch.full((B, N), -1, dtype=torch.long, device=dev)
+        row[bi, ii] = torch.arange(M, device=dev)
+        # Candidates as a flat list of (row, frontier) pairs: a robot's Voronoi cell, where its
+        # distance is the multi-source one (no robot is nearer), else all of F_t it reaches.
+        worlds = rnd.need.any(1, keepdim=True).expand(B, N)
+        dist, owner = voronoi_distances(free, world.robot_pos, worlds, fr.flat, fr.valid)
+        ob, pf = (owner >= 0).nonzero(as_tuple=True)
+        pm = row[ob, owner[ob, pf]]
+        keep = pm >= 0
+        pm, pf, pd = pm[keep], pf[keep], dist[ob[keep], pf[keep]]
+        empty = torch.ones(M, dtype=torch.bool, device=dev)
+        empty[pm] = False
+        if bool(empty.any()):
+            alone = torch.zeros(B, N, dtype=torch.bool, device=dev)
+            alone[bi[empty], ii[empty]] = True
+            full = frontier_distances(free, world.robot_pos, alone, fr.flat, fr.valid)
+            em = empty.nonzero().squeeze(1)
+            de = full[bi[em], ii[em]]  # [E, F]
+            ek, ef = (de < UNREACHABLE).nonzero(as_tuple=True)
+            pm, pf, pd = torch.cat((pm, em[ek])), torch.cat((pf, ef)), torch.cat((pd, de[ek, ef]))
+        pb, pi = bi[pm], ii[pm]
+        u = utility(world.known, fr.cells, world.cfg.sense_radius)[pb, pf]  # [P]
         R = cfg.repulsion_radius
-        every = torch.ones(B, N, dtype=torch.bool, device=free.device)
+        every = torch.ones(B, N, dtype=torch.bool, device=dev)
         k_pos = repulsion_kernel(window_distances(free, world.robot_pos, every, R), R, cfg.sigma_x)
         has_goal = world.goals[..., 0] >= 0
         k_goal = repulsion_kernel(window_distances(free, world.goals, has_goal, R), R, cfg.sigma_g)
-        r = repulsion_rows(
-            k_pos, k_goal, world.robot_pos, world.goals, fr.cells, fr.flat, (bi, ii), cfg.beta, H, W
-        )
-        p = rnd.fidelity[bi, ii] if self.uses_fidelity else torch.ones_like(bi, dtype=torch.float32)
+        r = repulsion_at(
+            k_pos, k_goal, world.robot_pos, world.goals, fr.cells, fr.flat, fr.valid,
+            (pb, pi, pf), cfg.beta, (world.H, world.W),
+        )  # fmt: skip
+        p = rnd.fidelity[bi, ii] if self.uses_fidelity else torch.ones(M, device=dev)
         lam, rho = fidelity_weights(p.clamp(0.0, 1.0), cfg.lambda0, cfg.lambda1, cfg.rho0, cfg.rho1)
-        phi = coupled_score(
-            minmax_normalize(u, cand),
-            minmax_normalize(d, cand),
-            minmax_normalize(r, cand),
-            lam,
-            rho,
-        )
-        index = torch.full((B, N), -1, dtype=torch.long, device=d.device)
-        index[bi, ii] = best_candidate(phi, cand)
+        norm = lambda x: segment_minmax_normalize(x, pm, M)  # over each robot's candidates
+        phi = coupled_score(norm(u), norm(pd), norm(r), lam[pm], rho[pm])
+        index = torch.full((B, N), -1, dtype=torch.long, device=dev)
+        index[bi, ii] = segment_best(phi, pm, pf, M)
         return index
 
 

@@ -55,7 +55,7 @@ class Round:
     need: torch.Tensor  # [B, N] bool: robots to reassign now
     fidelity: torch.Tensor  # [B, N] float p_{i,t}
     fr: Frontiers  # F_t as padded lists [B, F]
-    d: torch.Tensor  # [B, N, F] int32 d(x_i, f); UNREACHABLE where no path or not computed
+    d: torch.Tensor | None  # [B, N, F] int32 d(x_i, f); UNREACHABLE where no path or not computed
 
     @property
     def reach(self) -> torch.Tensor:
@@ -76,6 +76,7 @@ class FrontierAllocator(GoalProvider):
 
     name: ClassVar[str] = ""
     config_class: ClassVar[type] = AllocatorConfig
+    nearest_only: ClassVar[bool] = False  # only the nearest frontiers' distances are needed
 
     def __init__(self, cfg: Any = None, reassign_every: int = 10):
         super().__init__(reassign_every)
@@ -94,14 +95,19 @@ class FrontierAllocator(GoalProvider):
         """The evaluator's constructor: the option dataclass plus Delta_as of the env."""
         return cls(cfg, reassign_every=reassign_every)
 
-    def sources(self, world: World, need: torch.Tensor) -> torch.Tensor:
-        """[B, N] bool: robots whose distances this allocator needs (default: the due ones)."""
+    def sources(self, world: World, need: torch.Tensor) -> torch.Tensor | None:
+        """[B, N] bool: robots whose distances `Round.d` holds (default: the due ones); None:
+        the allocator computes what it needs itself."""
         return need
 
     def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
         fr = frontier_cells(world.frontier)
-        free = world.known == FREE
-        d = frontier_distances(free, world.robot_pos, self.sources(world, need), fr.flat, fr.valid)
+        src = self.sources(world, need)
+        d = None
+        if src is not None:
+            d = frontier_distances(
+                world.known == FREE, world.robot_pos, src, fr.flat, fr.valid, self.nearest_only
+            )
         index = torch.where(need, self.choose(Round(world, need, fidelity, fr, d)), -1)  # [B, N]
         goals = cells_at(fr, index)
         if getattr(self.cfg, "approach_unreachable", False):

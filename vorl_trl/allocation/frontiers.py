@@ -33,8 +33,11 @@ def frontier_cells(frontier: torch.Tensor) -> Frontiers:
     mask = frontier.reshape(B, H * W)
     count = mask.sum(1)  # [B]
     F = max(int(count.max()), 1) if B else 1
-    # A stable sort of ~mask puts the frontier cells first, in flat-index order.
-    flat = torch.sort((~mask).to(torch.uint8), dim=1, stable=True).indices[:, :F]  # [B, F]
+    # Compaction: the k-th frontier cell of a world (in flat order) goes to column k.
+    slot = torch.where(mask, mask.long().cumsum(1) - 1, F)  # [B, HW]; F: a spill column
+    cells = torch.arange(H * W, device=frontier.device).expand(B, H * W)
+    flat = torch.zeros(B, F + 1, dtype=torch.long, device=frontier.device)
+    flat = flat.scatter_(1, slot, cells)[:, :F]  # [B, F]
     valid = torch.arange(F, device=frontier.device).unsqueeze(0) < count.unsqueeze(1)
     flat = torch.where(valid, flat, 0)
     return Frontiers(torch.stack((flat // W, flat % W), -1), flat, valid)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import torch
 
-from vorl_trl.allocation.distances import read_window
 from vorl_trl.env.dynamics import UNKNOWN
 from vorl_trl.planning.distance import UNREACHABLE
 
@@ -59,41 +58,52 @@ def repulsion(
     return (k.sum(1, keepdim=True) - k) / (N - 1)  # k [B, N(j), F]: robot j's contribution
 
 
-def repulsion_rows(
+def repulsion_at(
     k_pos: torch.Tensor,
     k_goal: torch.Tensor,
     pos: torch.Tensor,
     goals: torch.Tensor,
     fr_cells: torch.Tensor,
     fr_flat: torch.Tensor,
-    rows: tuple[torch.Tensor, torch.Tensor],
+    fr_valid: torch.Tensor,
+    pairs: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
     beta: float,
-    H: int,
-    W: int,
+    shape: tuple[int, int],
 ) -> torch.Tensor:
-    """Eq. 5 for the robots `rows` = (world [M], robot [M]) only, through per-world sums:
-    r_i[f] = (sum_j k_j[f] - k_i[f]) / (N - 1), same values as `repulsion`.
+    """Eq. 5 at the (world, robot i, frontier index) `pairs` [P] only, through per-world sums:
+    r_i[f] = (sum_j k_j[f] - k_i[f]) / (N - 1), the values of `repulsion`.
 
-    k_pos, k_goal [B, N, S, S]: `repulsion_kernel` of the windowed distances around x_j and
-    g_j (`distances.window_distances`, zero for g_j = none); pos, goals [B, N, 2]; fr_cells
-    [B, F, 2], fr_flat [B, F]. Returns [M, F] float.
+    k_pos, k_goal [B, N, S, S]: `repulsion_kernel` of the windowed BFS distances around x_j and
+    g_j (`distances.window_distances`; zero for g_j = none); pos, goals [B, N, 2]; fr_cells
+    [B, F, 2], fr_flat, fr_valid [B, F]: the frontier list; shape (H, W). Returns [P] float.
     """
     B, N, S, _ = k_pos.shape
-    bi, ii = rows
+    H, W = shape
+    F = fr_flat.shape[1]
+    pb, pi, pf = pairs
+    dev = k_pos.device
     if N == 1:
-        return torch.zeros(bi.shape[0], fr_flat.shape[1], device=k_pos.device)
-    total = torch.zeros(B, H * W + 1, device=k_pos.device)  # last column: off-grid sink
+        return torch.zeros(pb.shape, device=dev)
+    # slot[b, cell]: list index of the frontier there, F for none (last column: off the grid)
+    slot = torch.full((B, H * W + 1), F, dtype=torch.long, device=dev)
+    listed = torch.where(fr_valid, torch.arange(F, device=dev).expand(B, F), F)
+    slot.scatter_(1, torch.where(fr_valid, fr_flat, H * W), listed)
+    slot[:, H * W] = F
+    total = torch.zeros(B, F + 1, device=dev)  # sum_j k_j at each listed frontier
+    own = torch.zeros(pb.shape, device=dev)  # k_i at the pair's frontier
+    off = torch.arange(S, device=dev) - S // 2
+    cell = fr_cells[pb, pf]  # [P, 2]
     for centre, k, w in ((pos, k_pos, 1.0), (goals, k_goal, beta)):
-        off = torch.arange(S, device=k.device) - S // 2
         r = centre[..., 0, None, None] + off.view(S, 1)  # [B, N, S, 1]
         c = centre[..., 1, None, None] + off.view(1, S)  # [B, N, 1, S]
         inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
-        idx = torch.where(inside, r * W + c, H * W).reshape(B, -1)
-        total.scatter_add_(1, idx, (w * k).reshape(B, -1))
-    cells = fr_cells[bi]  # [M, F, 2]
-    own = read_window(k_pos[bi, ii], pos[bi, ii], cells, 0.0)
-    own = own + beta * read_window(k_goal[bi, ii], goals[bi, ii], cells, 0.0)
-    return (total.gather(1, fr_flat)[bi] - own) / (N - 1)
+        at = slot.gather(1, torch.where(inside, r * W + c, H * W).reshape(B, N * S * S))
+        total.scatter_add_(1, at, (w * k).reshape(B, -1))
+        rel = cell - centre[pb, pi] + S // 2  # [P, 2]: the pair's cell in robot i's window
+        hit = ((rel >= 0) & (rel < S)).all(-1)
+        flat = (pb * N + pi) * (S * S) + rel[:, 0].clamp(0, S - 1) * S + rel[:, 1].clamp(0, S - 1)
+        own = own + w * torch.where(hit, k.reshape(-1)[flat], 0.0)
+    return (total[pb, pf] - own) / (N - 1)
 
 
 def minmax_normalize(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -105,6 +115,16 @@ def minmax_normalize(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     span = hi - lo
     out = torch.where(span > 0, (x - lo) / torch.where(span > 0, span, 1.0), 0.0)
     return torch.where(mask, out, 0.0)
+
+
+def segment_minmax_normalize(x: torch.Tensor, seg: torch.Tensor, n: int) -> torch.Tensor:
+    """`minmax_normalize` on a flat list of candidates: x [P] with robot row seg [P] in 0..n-1
+    (each row's candidate set is its entries). Same values as the dense version."""
+    x = x.float()
+    lo = torch.full((n,), torch.inf, device=x.device).scatter_reduce(0, seg, x, "amin")[seg]
+    hi = torch.full((n,), -torch.inf, device=x.device).scatter_reduce(0, seg, x, "amax")[seg]
+    span = hi - lo
+    return torch.where(span > 0, (x - lo) / torch.where(span > 0, span, 1.0), 0.0)
 
 
 def voronoi_partition(d: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
@@ -148,9 +168,10 @@ def coupled_score(
 ) -> torch.Tensor:
     """Eq. 4: Phi_i[f] = u[f] - lambda(p_i) d_i[f] - rho(p_i) r_i[f].
 
-    u, d, r [..., F] (normalized); lam, rho [...]. Returns [..., F].
+    u, d, r (normalized), lam, rho: broadcastable tensors, e.g. [M, F] and [M, 1], or one
+    entry per candidate. Returns their broadcast shape.
     """
-    return u - lam.unsqueeze(-1) * d - rho.unsqueeze(-1) * r
+    return u - lam * d - rho * r
 
 
 def best_candidate(score: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -160,3 +181,16 @@ def best_candidate(score: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     best = masked.amax(-1, keepdim=True)
     first = (mask & (masked == best)).to(torch.uint8).argmax(-1)
     return torch.where(mask.any(-1), first, -1)
+
+
+def segment_best(
+    score: torch.Tensor, seg: torch.Tensor, item: torch.Tensor, n: int
+) -> torch.Tensor:
+    """`best_candidate` on a flat list: for each row in 0..n-1, the item [P] (a list index) of
+    its highest score [P], ties to the lower item; -1 for a row without candidates."""
+    best = torch.full((n,), -torch.inf, device=score.device).scatter_reduce(0, seg, score, "amax")
+    big = torch.iinfo(torch.int64).max
+    key = torch.where(score == best[seg], item, big)
+    out = torch.full((n,), big, dtype=torch.long, device=score.device)
+    out.scatter_reduce_(0, seg, key, "amin")
+    return torch.where(out == big, -1, out)

@@ -22,17 +22,26 @@ from hydra.errors import MissingConfigException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
+from vorl_trl.allocation import ALLOCATOR_CONFIGS
 from vorl_trl.env.config import EnvConfig
 from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
 from vorl_trl.execution.gate import GateConfig
+from vorl_trl.execution.hybrid import HybridExecutorConfig, RuleExecutorConfig
+from vorl_trl.execution.rl_executor import RlExecutorConfig
+from vorl_trl.planning.astar import AstarExecutorConfig
 
 # group -> option name -> schema dataclass, stored as `<group>/<name>_schema`.
 GROUP_SCHEMAS: dict[str, dict[str, type]] = {
     "executor": {
         "random": RandomExecutorConfig,
+        "astar": AstarExecutorConfig,
+        "rl": RlExecutorConfig,
+        "hybrid": HybridExecutorConfig,
+        "rule": RuleExecutorConfig,
     },
     "allocator": {
         "nearest": NearestAllocatorConfig,
+        **ALLOCATOR_CONFIGS,  # greedy, hungarian, auction, explore_lite, voronoi, coupled
     },
 }
 
