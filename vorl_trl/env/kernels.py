@@ -16,6 +16,24 @@ _DR = np.array([0, -1, 1, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, 0, -1, 1], dtype=np.int64)
 
 
+# Below PARALLEL_MIN worlds the serial build runs: a parallel region's thread barrier costs more
+# than the work of a few worlds (and much more when the cores are busy with other processes).
+PARALLEL_MIN = 64
+
+
+def _dispatch(impl):
+    """Parallel (prange over worlds) and serial builds of one kernel, chosen by batch size."""
+    parallel = numba.njit(cache=True, parallel=True, nogil=True)(impl)
+    serial = numba.njit(cache=True, nogil=True)(impl)
+
+    def kernel(*args):
+        return (parallel if args[0].shape[0] >= PARALLEL_MIN else serial)(*args)
+
+    kernel.__doc__ = impl.__doc__
+    kernel.__name__ = impl.__name__.lstrip("_")
+    return kernel
+
+
 @numba.njit(cache=True, inline="always")
 def _fmix32(h):
     h = h & _M32
@@ -57,8 +75,7 @@ def _is_frontier(known, b, r, c, H, W):
     return c < W - 1 and known[b, r, c + 1] == 0
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def step_kernel(
+def _step_kernel(
     static,
     known,
     frontier,
@@ -293,8 +310,7 @@ def step_kernel(
             )
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, out_goal_vec):
+def _observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, out_goal_vec):
     """Same as observation.local_observation: out_window [B, N, 5, S, S] float32 (zeroed
     here), out_goal_vec [B, N, 2] float32."""
     B, H, W = known.shape
@@ -345,8 +361,7 @@ def observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, out
                 out_goal_vec[b, i, 1] = 0.0
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def action_mask_kernel(known, robot_pos, out_mask):
+def _action_mask_kernel(known, robot_pos, out_mask):
     """Same as dynamics.action_mask: out_mask [B, N, 5] bool."""
     B, H, W = known.shape
     N = robot_pos.shape[1]
@@ -359,8 +374,7 @@ def action_mask_kernel(known, robot_pos, out_mask):
                 out_mask[b, i, a] = 0 <= r < H and 0 <= c < W and known[b, r, c] != 2
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def nearest_frontier_kernel(frontier, robot_pos, need, out_goals):
+def _nearest_frontier_kernel(frontier, robot_pos, need, out_goals):
     """Manhattan-nearest frontier cell (ties: lowest flat index) for robots with need [B, N];
     out_goals [B, N, 2] is written only for them ((-1, -1) when there is no frontier)."""
     B, H, W = frontier.shape
@@ -392,3 +406,9 @@ def nearest_frontier_kernel(frontier, robot_pos, need, out_goals):
             else:
                 out_goals[b, i, 0] = -1
                 out_goals[b, i, 1] = -1
+
+
+step_kernel = _dispatch(_step_kernel)
+observation_kernel = _dispatch(_observation_kernel)
+action_mask_kernel = _dispatch(_action_mask_kernel)
+nearest_frontier_kernel = _dispatch(_nearest_frontier_kernel)
