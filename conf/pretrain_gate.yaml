@@ -3,10 +3,11 @@ defaults:
   - pretrain_gate_schema
   - env: train
   - gate: cold_static
-  - allocator: nearest   # goals during the rollouts
+  - allocator: greedy    # goals during the rollouts
   - _self_
 
-reactive: rl        # rl (the shipped policy) | random
+reactive: rl        # rl | random
+checkpoint: null    # the rl policy; null = the shipped one
 worlds: 8           # worlds per batch (64 robots each)
 batches: 2
 seed: 5000          # disjoint from PPO training (0 ...) and evaluation (10 000 ...)

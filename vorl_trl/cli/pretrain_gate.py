@@ -49,7 +49,8 @@ def _run(cfg: DictConfig) -> None:
     def make_executor():
         if typed.reactive == "random":
             return HybridExecutor(HybridExecutorConfig(), gate, RandomExecutor(typed.seed), typed.seed)
-        return HybridExecutor.from_config(HybridExecutorConfig(), gate, typed.seed, typed.device)
+        option = HybridExecutorConfig(checkpoint=typed.checkpoint)
+        return HybridExecutor.from_config(option, gate, typed.seed, typed.device)
 
     typed.output = str(out_dir / Path(typed.output).name) if not Path(typed.output).is_absolute() else typed.output
     summary = pretrain_gate(typed, make_provider, make_executor)

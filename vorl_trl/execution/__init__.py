@@ -3,13 +3,23 @@
 from __future__ import annotations
 
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy, make_actor_critic
+from vorl_trl.execution.hybrid import (
+    HybridExecutor,
+    HybridExecutorConfig,
+    RuleExecutor,
+    RuleExecutorConfig,
+)
 from vorl_trl.execution.rl_executor import RlExecutor, RlExecutorConfig
 
 __all__ = [
     "EpomPolicy",
+    "HybridExecutor",
+    "HybridExecutorConfig",
     "PolicyConfig",
     "RlExecutor",
     "RlExecutorConfig",
+    "RuleExecutor",
+    "RuleExecutorConfig",
     "load_policy",
     "make_actor_critic",
 ]

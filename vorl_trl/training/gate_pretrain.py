@@ -34,7 +34,8 @@ class PretrainGateConfig:
                                                              p_occ=0.15, p_occ_max=0.45))
     gate: GateConfig = field(default_factory=GateConfig)
     allocator: Any = None  # an `allocator` group option (its dataclass)
-    reactive: str = "rl"  # rl (the shipped policy) | random
+    reactive: str = "rl"  # rl | random
+    checkpoint: str | None = None  # the rl policy; None = the shipped one
     worlds: int = 8
     batches: int = 2
     seed: int = PRETRAIN_SEED

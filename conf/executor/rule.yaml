@@ -1,0 +1,7 @@
+# The ablation's "Base" executor: planner, reactive policy when the planner has no path.
+defaults:
+  - rule_schema
+  - _self_
+
+avoid_robots: false
+checkpoint: null      # reactive policy; null = the one shipped in vorl_trl/assets
