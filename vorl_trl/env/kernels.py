@@ -102,6 +102,7 @@ def _step_kernel(
     radius,
     T,
     scratch,
+    work,
     out_action,
     out_moved,
     out_collision,
@@ -113,7 +114,8 @@ def _step_kernel(
 ):
     """One step of every unfinished world, in place. Shapes as in `World`; out_* are [B, N]
     (out_newly_done [B]); scratch [B, H*W] int8 is all zero and left so (bit 1: obstacle at t,
-    bit 2: robot at t, bit 4: obstacle at t+1)."""
+    bit 2: robot at t, bit 4: obstacle at t+1); work [B, 8, max(N, D, 1)] int64 is per-world
+    workspace (no allocation inside the parallel loop)."""
     B, H, W = static.shape
     N = robot_pos.shape[1]
     D = dyn_pos.shape[1]
@@ -130,7 +132,8 @@ def _step_kernel(
         if done[b]:
             continue
         occ = scratch[b]
-        old = np.empty(D, dtype=np.int64)
+        old, act, new_heading, tgt = work[b, 0], work[b, 1], work[b, 2], work[b, 3]
+        cur, rt, go, won = work[b, 4], work[b, 5], work[b, 6], work[b, 7]
         for j in range(D):
             old[j] = dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]
             occ[old[j]] = 1
@@ -138,7 +141,6 @@ def _step_kernel(
             occ[robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] = 2
 
         # Robot intentions through the feasibility filter (shared map at t).
-        act = np.zeros(N, dtype=np.int64)
         for i in range(N):
             a = actions[b, i]
             if a < 0 or a > 4:
@@ -150,9 +152,6 @@ def _step_kernel(
             act[i] = a
 
         # Dynamic obstacles.
-        go = np.zeros(D, dtype=np.bool_)
-        new_heading = np.zeros(D, dtype=np.int64)
-        tgt = np.zeros(D, dtype=np.int64)
         for j in range(D):
             ph = np.float32(phase[b, j] + np.float32(speed))
             moving = ph >= moving_threshold
@@ -160,51 +159,52 @@ def _step_kernel(
                 ph = np.float32(ph - np.float32(1.0))
             phase[b, j] = ph
             h0 = heading[b, j]
-            feas = np.zeros(4, dtype=np.bool_)
+            new_heading[j] = h0
+            go[j] = 0
+            tgt[j] = old[j]
+            if not moving:  # draws are keyed, not streamed: skipping them changes nothing
+                continue
+            feas = 0  # bit h: heading h is feasible
             n_feas = 0
             for h in range(4):
                 r = dyn_pos[b, j, 0] + _DR[h + 1]
                 c = dyn_pos[b, j, 1] + _DC[h + 1]
                 if 0 <= r < H and 0 <= c < W and not static[b, r, c] and occ[r * W + c] == 0:
-                    feas[h] = True
+                    feas |= 1 << h
                     n_feas += 1
             if patrol:
-                if feas[h0]:
+                if feas >> h0 & 1:
                     nh, g = h0, True
                 else:
-                    nh, g = h0 ^ 1, feas[h0 ^ 1]
+                    nh, g = h0 ^ 1, (feas >> (h0 ^ 1) & 1) == 1
             else:
-                u_turn = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 0)
-                u_head = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 1)
-                u_pick = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 2)
                 want = h0
-                if u_turn < np.float32(turn_prob):
+                if keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 0) < np.float32(turn_prob):
+                    u_head = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 1)
                     want = (h0 + 1 + min(np.int64(u_head * np.float32(3)), 2)) % 4
-                if feas[want]:
+                if feas >> want & 1:
                     nh, g = want, True
                 else:
+                    u_pick = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 2)
                     pick = min(np.int64(u_pick * np.float32(n_feas)), max(n_feas - 1, 0))
                     nh, rank = 0, -1
                     for h in range(4):
-                        if feas[h]:
+                        if feas >> h & 1:
                             rank += 1
                             if rank == pick:
                                 nh = h
                                 break
                     g = n_feas > 0
-            g = g and moving
             new_heading[j] = nh
-            go[j] = g
+            go[j] = 1 if g else 0
             if g:
                 tgt[j] = (dyn_pos[b, j, 0] + _DR[nh + 1]) * W + dyn_pos[b, j, 1] + _DC[nh + 1]
-            else:
-                tgt[j] = dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]
-        won = np.ones(D, dtype=np.bool_)
         for j in range(D):
+            won[j] = 1
             if go[j]:
                 for k in range(j):
                     if go[k] and tgt[k] == tgt[j]:
-                        won[j] = False
+                        won[j] = 0
                         break
         for j in range(D):
             if go[j] and won[j]:
@@ -214,8 +214,6 @@ def _step_kernel(
             occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] |= 4
 
         # Robot moves: collisions with obstacles, then robot-robot conflicts to a fixpoint.
-        cur = np.zeros(N, dtype=np.int64)
-        rt = np.zeros(N, dtype=np.int64)
         for i in range(N):
             cur[i] = robot_pos[b, i, 0] * W + robot_pos[b, i, 1]
             a = act[i]
@@ -223,18 +221,18 @@ def _step_kernel(
             if a != 0 and occ[rt[i]] & 4:
                 out_collision[b, i] = True
                 rt[i] = cur[i]
-        wants = rt != cur
+            out_blocked[b, i] = rt[i] != cur[i]  # wants to move; "blocked" once held back
         if N > 1:
-            revert = np.zeros(N, dtype=np.bool_)
+            revert = go  # the obstacles' flags are no longer needed
             for _ in range(N + 1):
                 any_revert = False
                 for i in range(N):
-                    revert[i] = False
+                    revert[i] = 0
                     if rt[i] == cur[i]:
                         continue
                     for k in range(N):
                         if k != i and (rt[k] == rt[i] or (rt[i] == cur[k] and cur[i] == rt[k])):
-                            revert[i] = True
+                            revert[i] = 1
                             any_revert = True
                             break
                 if not any_revert:
@@ -245,7 +243,7 @@ def _step_kernel(
         n_coll = 0
         n_block = 0
         for i in range(N):
-            out_blocked[b, i] = wants[i] and rt[i] == cur[i]
+            out_blocked[b, i] = out_blocked[b, i] and rt[i] == cur[i]
             moved = rt[i] != cur[i]
             out_moved[b, i] = moved
             out_action[b, i] = act[i] if moved else 0

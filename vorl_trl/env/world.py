@@ -83,6 +83,7 @@ class World:
         self.known_count = torch.zeros(B, dtype=torch.long, device=dev)
         self._mask: torch.Tensor | None = None  # cached action mask of the current state
         self._scratch = np.zeros((B, H * W), dtype=np.int8)  # numba kernel's occupancy grid
+        self._work = np.zeros((B, 8, max(N, D, 1)), dtype=np.int64)  # numba kernel's workspace
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -261,6 +262,7 @@ class World:
             c.sense_radius,
             self.T,
             self._scratch,
+            self._work,
             executed.numpy(),
             out["moved"].numpy(),
             out["collision"].numpy(),
