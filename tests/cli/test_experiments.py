@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
@@ -31,8 +32,6 @@ PRESETS = {
     "allocator_scaling": (20, ["table.md", "table.tex", "allocator_scaling.png"], "42.2"),
     "factory": (2, ["table.md", "table.tex", "factory_coverage.png"], None),
 }
-# executors that load the shipped reactive policy, and the file
-NEEDS_POLICY = {"rl", "hybrid", "rule"}
 
 
 def _main(monkeypatch, capsys, *argv: str) -> tuple[int, str, str]:
@@ -57,29 +56,43 @@ def _preset_settings(name: str):
 
 
 def _missing_for(name: str) -> str | None:
-    """Why preset `name` cannot run in this checkout (an option or checkpoint not there yet),
-    None when everything it needs exists."""
+    """Why preset `name` cannot run in this checkout (an executor or allocator not registered
+    yet), None when every option it needs exists."""
     cfg, err = _preset_settings(name)
     if cfg is None:
         return err
     registries = {"executor": executor_registry(), "allocator": allocator_registry()}
     wanted = {("executor", cfg.executor.name), ("allocator", cfg.allocator.name)}
-    warm = cfg.gate.name in ("warm_static", "warm_adapt")
     for spec in expand(cfg.experiment):
         for ov in spec.overrides:
             key, _, value = ov.partition("=")
             if key in registries:
                 wanted.add((key, value))
-            warm |= key == "gate" and value in ("warm_static", "warm_adapt")
     for group, option in sorted(wanted):
         if not (CONF / group / f"{option}.yaml").is_file() or option not in registries[group]:
             return f"{group}={option} is not available yet"
-    if any(g == "executor" and o in NEEDS_POLICY for g, o in wanted):
-        if not (ASSETS / "rl_policy.pt").is_file():
-            return "the shipped policy vorl_trl/assets/rl_policy.pt is not there yet"
-        if warm and not (ASSETS / "gate_warm.pt").is_file():
-            return "the shipped warm gate vorl_trl/assets/gate_warm.pt is not there yet"
     return None
+
+
+@pytest.fixture
+def shipped_or_stand_in_checkpoints(monkeypatch, tmp_path):
+    """The shipped policy and warm gate when they exist; else an untrained policy and a zero
+    gate in their place (the presets' plumbing is under test here, not the numbers)."""
+    from dataclasses import asdict
+
+    policy = pytest.importorskip("vorl_trl.execution.policy")
+    hybrid = pytest.importorskip("vorl_trl.execution.hybrid")
+    gate = pytest.importorskip("vorl_trl.execution.gate")
+    if not (ASSETS / "rl_policy.pt").is_file():
+        path = tmp_path / "rl_policy.pt"
+        config = policy.PolicyConfig()
+        net = policy.EpomPolicy(config)
+        torch.save({"policy_config": asdict(config), "policy": net.state_dict()}, path)
+        monkeypatch.setattr(policy, "default_checkpoint", lambda: path)
+    if not (ASSETS / "gate_warm.pt").is_file():
+        path = tmp_path / "gate_warm.pt"
+        gate.save_gate(path, torch.zeros(8), torch.tensor(0.0), {"stand_in": True})
+        monkeypatch.setattr(hybrid, "WARM_GATE", path)
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -120,7 +133,9 @@ def test_experiment__preset_expands_to_its_settings_and_finds_the_papers_rows(na
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
-def test_experiment__preset_runs_end_to_end_on_small_worlds(monkeypatch, capsys, tmp_path, name):
+def test_experiment__preset_runs_end_to_end_on_small_worlds(
+    monkeypatch, capsys, tmp_path, name, shipped_or_stand_in_checkpoints
+):
     missing = _missing_for(name)
     if missing:
         pytest.skip(f"+experiment={name}: {missing}")

@@ -226,6 +226,8 @@ def run_experiment(
         check_experiment(exp)
     names, built = preflight(specs, cfgs)
     first = cfgs[0]
+    for stale in ("results.csv", "metrics.json", PARTIAL_RESULTS):  # of an earlier run here
+        (out_dir / stale).unlink(missing_ok=True)
     write_version(out_dir)
     if exp.name is not None:
         write_experiment_json(out_dir, exp, specs, names)

@@ -94,7 +94,12 @@ def _what(err: BaseException) -> str:
         return "no such file"
     if isinstance(err, KeyError):
         return f"has no entry {err.args[0]!r}" if err.args else "lacks an entry"
-    what = (str(err).strip().splitlines() or [type(err).__name__])[0]
+    lines = [ln.strip() for ln in str(err).strip().splitlines() if ln.strip()] or [
+        type(err).__name__
+    ]
+    what = lines[0]
+    if what.endswith(":") and len(lines) > 1:  # e.g. "Error(s) in loading state_dict for X:"
+        what = f"{what} {lines[1][:200]}"
     what = re.sub(
         r"(Weights only load failed|PytorchStreamReader failed|invalid load key).*",
         _UNREADABLE,
