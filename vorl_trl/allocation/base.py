@@ -156,18 +156,22 @@ def approach_goals(
     they can reach that is closest to their nearest frontier, distances taken over known-free
     cells, unknown cells and dyn_marks [B, H, W] (cells last seen holding a dynamic obstacle).
     The next cell on from there is a mark (an unknown one would make it a frontier), which the
-    robot re-observes on arrival. Returns goals
-    [B, N, 2] ((-1, -1) when there is none). Three BFS per such robot; these robots are rare."""
-    B, N, H, W = world.B, world.N, world.H, world.W
+    robot re-observes on arrival. Returns goals [B, N, 2] ((-1, -1) when there is none).
+    Three BFS per such robot, the first stopped at the nearest frontier."""
+    H, W = world.H, world.W
     free = world.known == FREE
     # Unknown cells count as passable too: a stale mark may hide the unknown cells behind it.
     passable = free | dyn_marks | (world.known == UNKNOWN)
-    through = frontier_distances(passable, world.robot_pos, robots, fr.flat, fr.valid)  # [B, N, F]
+    through = frontier_distances(passable, world.robot_pos, robots, fr.flat, fr.valid, True)
     target = nearest_index(through, (through < UNREACHABLE) & fr.valid.unsqueeze(1))  # [B, N]
-    has = robots & (target >= 0)
-    to_target = distance_fields(passable, cells_at(fr, target), has).view(B, N, H * W)
-    reach = distance_fields(free, world.robot_pos, has).view(B, N, H * W)
+    goals = torch.full((world.B, world.N, 2), -1, dtype=torch.long, device=world.device)
+    bi, ii = (robots & (target >= 0)).nonzero(as_tuple=True)  # one BFS batch row per robot
+    if bi.numel() == 0:
+        return goals
+    aim = cells_at(fr, target)[bi, ii].unsqueeze(1)  # [M, 1, 2]
+    to_target = distance_fields(passable[bi], aim).view(-1, H * W)
+    reach = distance_fields(free[bi], world.robot_pos[bi, ii].unsqueeze(1)).view(-1, H * W)
     key = torch.where(reach < UNREACHABLE, to_target.long(), UNREACHABLE) * (H * W)
     best = (key + torch.arange(H * W, device=key.device)).argmin(-1)  # ties: lower cell
-    goals = torch.stack((best // W, best % W), -1)
-    return torch.where(has.unsqueeze(2), goals, -1)
+    goals[bi, ii] = torch.stack((best // W, best % W), -1)
+    return goals
