@@ -23,7 +23,13 @@ from vorl_trl.evaluation.tables import load_reference, paper_row
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
 ASSETS = REPO / "vorl_trl" / "assets"
-SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=10", "progress=false"]
+SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=8", "progress=false"]
+# The end-to-end runs keep every method, map and allocator but only the two extreme values of
+# the long numeric axes (the test budget on 2 busy cores; the expansion test counts them all).
+SELECT = {  # preset -> (override, settings it keeps)
+    "table1": ('experiment.select=["D=8","D=64"]', 12),
+    "allocator_scaling": ('experiment.select=["N=4","N=64"]', 8),
+}
 # preset -> (settings, files besides results.csv, a paper figure its table must show)
 PRESETS = {
     "table1": (24, ["table.md", "table.tex", "table1.png"], "0.91 ± 0.07"),
@@ -140,8 +146,10 @@ def test_experiment__preset_runs_end_to_end_on_small_worlds(
     if missing:
         pytest.skip(f"+experiment={name}: {missing}")
     settings, files, paper = PRESETS[name]
+    select, settings = SELECT.get(name, (None, settings))
+    select = [select] if select else []
     code, out, err = _main(
-        monkeypatch, capsys, f"+experiment={name}", *SMALL, f"hydra.run.dir={tmp_path}"
+        monkeypatch, capsys, f"+experiment={name}", *SMALL, *select, f"hydra.run.dir={tmp_path}"
     )
     assert code == 0, err
     rows = _rows(tmp_path / "results.csv")
@@ -233,3 +241,22 @@ def test_report__an_empty_dir_fails_with_one_line(capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
         report_cli.main([str(tmp_path)])
     assert exc.value.code == 2 and "holds no job" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "user",
+    [
+        ["+experiment=smoke", "env.robots=5", "runs=3"],  # a command-line value beats the level's
+        ["+experiment=ablation_coupling", "allocator=greedy", "env.p_occ=0.2"],  # and a group
+    ],
+)
+def test_compose_settings__shared_compositions_equal_full_ones(user, monkeypatch):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        exp = OmegaConf.to_object(compose("eval", overrides=user)).experiment
+        _, cfgs, texts = cli.compose_settings(exp, user)
+        monkeypatch.setattr(cli, "_apply_values_fn", lambda: None)
+        _, full_cfgs, full_texts = cli.compose_settings(exp, user)
+    assert cfgs == full_cfgs and texts == full_texts
+    assert cfgs[-1].runs == 3 if "runs=3" in user else cfgs[-1].allocator.name == "greedy"
+    if "env.robots=5" in user:
+        assert {c.env.robots for c in cfgs} == {5}

@@ -15,12 +15,14 @@ any work with one line `vorl-eval: error: ...` on stderr and exit code 2.
 
 from __future__ import annotations
 
+import copy
 import sys
 from pathlib import Path
 
 import hydra
 from hydra import compose
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -55,17 +57,48 @@ def _typed(cfg: DictConfig, what: str = "") -> EvalConfig:
         raise ConfigError(what + (explain_config_error(err) or str(err).splitlines()[0])) from None
 
 
+def _apply_values_fn():
+    """Hydra's own `apply value overrides to a composed config` (internal API of hydra-core
+    1.3), None when this Hydra has no such function (then every setting is composed in full)."""
+    try:
+        from hydra._internal.config_loader_impl import ConfigLoaderImpl
+
+        return ConfigLoaderImpl._apply_overrides_to_config
+    except (ImportError, AttributeError):
+        return None
+
+
+def _split(overrides: list[str]) -> tuple[list, list]:
+    """(group overrides, value overrides), parsed: a group override selects an option of a
+    config group (a folder of conf/), e.g. executor=astar or +experiment=table1."""
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    groups = [ov for ov in parsed if Path(CONF_DIR, ov.key_or_group).is_dir()]
+    return groups, [ov for ov in parsed if ov not in groups]
+
+
 def compose_settings(
-    exp: ExperimentConfig,
+    exp: ExperimentConfig, user: list[str]
 ) -> tuple[list[SettingSpec], list[EvalConfig], list[str]]:
-    """One typed config per setting of `exp` (and its resolved YAML); ConfigError naming the
-    setting when its overrides do not compose."""
-    user = list(HydraConfig.get().overrides.task)
+    """One typed config per setting of `exp` (and its resolved YAML): conf/eval.yaml with the
+    setting's overrides then the command line's `user` ones. Settings that select the same
+    group options share one composition, the value overrides applied on a copy as Hydra would.
+    ConfigError naming the setting when its overrides do not compose."""
+    apply_values = _apply_values_fn()
+    user_groups, user_values = _split(user)
     specs, cfgs, texts = expand(exp), [], []
+    bases: dict[tuple[str, ...], DictConfig] = {}
     for spec in specs:
         what = f"{spec.describe()}: "
         try:
-            composed = compose(CONFIG_NAME, overrides=[*spec.overrides, *user])
+            if apply_values is None:
+                composed = compose(CONFIG_NAME, overrides=[*spec.overrides, *user])
+            else:
+                groups, values = _split(spec.overrides)
+                key = tuple(ov.input_line for ov in [*groups, *user_groups])
+                if key not in bases:
+                    bases[key] = compose(CONFIG_NAME, overrides=list(key))
+                composed = copy.deepcopy(bases[key])
+                apply_values([*values, *user_values], composed)
         except Exception as err:  # Hydra's composition errors have no common base class
             raise ConfigError(
                 what + (explain_config_error(err) or str(err).splitlines()[0])
@@ -89,7 +122,7 @@ def _run(cfg: DictConfig) -> None:
         if exp.name is None:
             specs, cfgs, texts = [SettingSpec()], [apply_scale(typed, exp.scale)], None
         else:
-            specs, cfgs, texts = compose_settings(exp)
+            specs, cfgs, texts = compose_settings(exp, list(HydraConfig.get().overrides.task))
         log = (lambda line: print(f"{PROG}: {line}", flush=True)) if exp.name else None
         outputs = run_experiment(exp, specs, cfgs, out_dir, log=log, configs=texts)
     except ConfigError as err:
