@@ -6,7 +6,7 @@ defaults:
   - train_schema
   - env: train
   - policy: epom
-  - allocator: nearest
+  - allocator: greedy    # BFS-nearest frontier (Yamauchi); allocator=nearest is the faster Manhattan one
   - _self_
 
 seed: 0           # training seeds < 10 000 (evaluation uses >= 10 000)
