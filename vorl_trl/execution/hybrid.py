@@ -199,20 +199,21 @@ class HybridExecutor(Executor):
         if not torch.equal(goals, world.goals):  # reassigned after the estimate: replan
             a_plan, ok, dist = plan_step(world, world.goals, self.cfg.avoid_robots)
         has_goal = world.goals[..., 0] >= 0
-        if self.cfg.no_path == "reactive":
-            self.s = self.s & ok  # Algorithm 1: no path -> s <- 0
-        needs_reactive = ~self.s
-        if bool(needs_reactive.any()):
+        # Algorithm 1: no path -> s <- 0 for this step's choice; the hysteresis state carries on
+        # (a lasting reset would leave a cold gate, p = 0.5 between the thresholds, reactive
+        # for good after one blocked step).
+        s = self.s & ok if self.cfg.no_path == "reactive" else self.s
+        if bool((~s).any()):
             a_rl = self.reactive.act(world).actions
         else:
             a_rl = torch.zeros_like(a_plan)
-        actions = torch.where(self.s, a_plan, a_rl)
-        branch = torch.where(self.s, PLANNER, REACTIVE).to(torch.int8)
+        actions = torch.where(s, a_plan, a_rl)
+        branch = torch.where(s, PLANNER, REACTIVE).to(torch.int8)
         t = world.t
-        switched = self.s != self._s_prev
-        self._s_prev = self.s.clone()
+        switched = s != self._s_prev
+        self._s_prev = s.clone()
         self.rings["switch"].push(t, switched)
-        self.rings["plan"].push(t, self.s)
+        self.rings["plan"].push(t, s)
         self.infeasible = torch.where(has_goal & ~ok, self.infeasible + 1, 0)
 
         if self.cfg.recovery:
