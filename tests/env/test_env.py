@@ -91,3 +91,10 @@ def test_env__rollout_with_autoreset_keeps_running():
     td = env.rollout(12, break_when_any_done=False)
     assert td["next", "done"].any()
     assert (env.world.episode >= 1).all()
+
+
+def test_env__reset_never_returns_an_explored_world():
+    # 6x6 at high density: the free component is often sensed whole at t = 0
+    env = make_env(size=6, robots=1, dynamic_obstacles=0, batch_size=16, p_occ=0.45, seed=3)
+    td = env.reset()
+    assert not td["done"].any()

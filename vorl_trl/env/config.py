@@ -23,7 +23,6 @@ class RewardConfig:
     step: float = -0.0001  # every step
     no_move: float = -0.0002  # a step that did not change the robot's cell (blocked or stay)
     collision: float = -0.1  # robot-dynamic-obstacle collision
-    progress: float = 0.0  # per cell of BFS progress towards the goal (0 = off)
 
 
 @dataclass

@@ -105,6 +105,13 @@ class ExplorationEnv(EnvBase):
             mask = tensordict.get("_reset").reshape(w.B).to(self.device)
         mask = torch.ones(w.B, dtype=torch.bool, device=self.device) if mask is None else mask
         w.reset(mask)
+        # A world explored at t = 0 (a tiny free component) would start done, which TorchRL
+        # rejects: draw that world's next episode instead (bounded; deterministic per world).
+        for _ in range(16):
+            again = mask & w.done
+            if not bool(again.any()):
+                break
+            w.reset(again)
         self.goal_provider.update(w, mask=mask)
         return self._observe(torch.zeros(w.B, w.N, dtype=torch.bool, device=self.device))
 
