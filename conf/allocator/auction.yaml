@@ -5,4 +5,4 @@ defaults:
 
 utility_weight: 1.0          # steps one unknown cell in the sensing window is worth
 discount_radius: null        # window radius of the utility discount; null: R_s, negative: none
-approach_unreachable: false  # robots cut off from F_t go re-observe dynamic-obstacle marks
+approach_unreachable: true   # robots cut off from F_t go re-observe dynamic-obstacle marks

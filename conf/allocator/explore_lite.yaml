@@ -6,4 +6,4 @@ defaults:
 potential_scale: 3.0
 gain_scale: 1.0
 min_frontier_size: 1         # cells
-approach_unreachable: false  # robots cut off from F_t go re-observe dynamic-obstacle marks
+approach_unreachable: true   # robots cut off from F_t go re-observe dynamic-obstacle marks

@@ -3,4 +3,4 @@ defaults:
   - greedy_schema
   - _self_
 
-approach_unreachable: false  # robots cut off from F_t go re-observe dynamic-obstacle marks
+approach_unreachable: true   # robots cut off from F_t go re-observe dynamic-obstacle marks

@@ -4,4 +4,4 @@ defaults:
   - _self_
 
 utility_weight: 1.0          # steps one unknown cell in the sensing window is worth
-approach_unreachable: false  # robots cut off from F_t go re-observe dynamic-obstacle marks
+approach_unreachable: true   # robots cut off from F_t go re-observe dynamic-obstacle marks

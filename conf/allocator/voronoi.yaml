@@ -11,4 +11,4 @@ lambda0: 4.0         # distance weight at p = 1
 lambda1: 4.0         # added distance weight at p = 0
 rho0: 1.0            # repulsion weight at p = 1
 rho1: 2.0            # added repulsion weight at p = 0
-approach_unreachable: false  # robots cut off from F_t go re-observe dynamic-obstacle marks
+approach_unreachable: true   # robots cut off from F_t go re-observe dynamic-obstacle marks

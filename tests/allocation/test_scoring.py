@@ -292,6 +292,7 @@ def test_coupled_allocator__equals_the_dense_reference(seed):
     gen = torch.Generator().manual_seed(seed)
     need = torch.rand(6, 5, generator=gen) < 0.7
     p = torch.rand(6, 5, generator=gen)
-    cfg = CoupledAllocatorConfig(lambda0=0.7, lambda1=1.3, rho0=0.9, rho1=2.0)
+    cfg = CoupledAllocatorConfig(lambda0=0.7, lambda1=1.3, rho0=0.9, rho1=2.0,
+                                 approach_unreachable=False)  # the eq. 3-6 path alone
     got = CoupledAllocator(cfg).assign(world, need, p)
     assert torch.equal(got, _dense_coupled(world, need, p, cfg))

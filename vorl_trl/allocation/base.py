@@ -44,7 +44,7 @@ class AllocatorConfig:
     # sent as close as it can get to the frontier nearest to it when the cells where a dynamic
     # obstacle was last seen (and unknown cells) count as passable: there it re-observes those
     # marks, stale once the obstacle has moved on (M_t keeps a cell's last observed value).
-    approach_unreachable: bool = False
+    approach_unreachable: bool = True
 
 
 @dataclass
