@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy, make_actor_critic
 from vorl_trl.execution.hybrid import (
     HybridExecutor,
     HybridExecutorConfig,
     RuleExecutor,
     RuleExecutorConfig,
 )
+from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy, make_actor_critic
 from vorl_trl.execution.rl_executor import RlExecutor, RlExecutorConfig
 
 __all__ = [
