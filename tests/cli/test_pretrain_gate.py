@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def test_pretrain_gate__writes_a_loadable_checkpoint(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "vorl_trl.cli.pretrain_gate", "reactive=random", "worlds=2",
-         "batches=1", "env.size=16", "env.robots=6", "env.dynamic_obstacles=6", "env.max_steps=96",
+        [sys.executable, "-m", "vorl_trl.cli.pretrain_gate", "reactive=random", "worlds=3",
+         "batches=1", "env.size=24", "env.robots=6", "env.dynamic_obstacles=16", "env.max_steps=120",
          f"hydra.run.dir={tmp_path}"],
         capture_output=True, text=True, cwd=ROOT, timeout=300,
     )
