@@ -159,3 +159,15 @@ def test_hybrid__bad_config_fails_clearly():
         HybridExecutor(HybridExecutorConfig(), GateConfig(tau_high=0.3, tau_low=0.4), RandomExecutor(0))
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         HybridExecutor(HybridExecutorConfig(), GateConfig(init="warm", checkpoint="missing.pt"), RandomExecutor(0))
+
+
+def test_rule__reports_the_warm_gate_fidelity_without_switching_on_it():
+    cfg = EnvConfig(size=16, robots=3, dynamic_obstacles=4, max_steps=40)
+    world = World(cfg, 2, seed=1)
+    rule = RuleExecutor(RuleExecutorConfig(), RandomExecutor(0))
+    rule.reset(world)
+    p = rule.fidelity(world)
+    assert p.shape == (2, 3) and ((p > 0) & (p < 1)).all()
+    plain = RuleExecutor(RuleExecutorConfig(fidelity=False), RandomExecutor(0))
+    plain.reset(world)
+    assert plain.fidelity(world) is None

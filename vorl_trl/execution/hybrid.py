@@ -50,6 +50,7 @@ class HybridExecutorConfig:
     recovery_steps: int = 3  # length of the symmetry-breaking manoeuvre
     oscillation_switches: int = 3  # switches within W steps that trigger recovery
     no_path: str = "reactive"  # reactive: Algorithm 1 (s <- 0) | stay: the planner's safe no-op
+    switch: str = "gate"  # gate: hysteresis on p | rule: planner when it has a path (executor=rule)
     checkpoint: str | None = None  # reactive policy; None = the shipped one
 
 
@@ -86,6 +87,8 @@ class HybridExecutor(Executor):
         return cls(option, gate, RlExecutor(option.checkpoint, device), seed)
 
     def __init__(self, cfg: HybridExecutorConfig, gate: GateConfig, reactive: Executor, seed: int = 0):
+        if cfg.switch not in ("gate", "rule"):
+            raise ValueError(f"executor.switch must be 'gate' or 'rule', got {cfg.switch!r}")
         if cfg.no_path not in ("reactive", "stay"):
             raise ValueError(f"executor.no_path must be 'reactive' or 'stay', got {cfg.no_path!r}")
         if gate.labelling not in ("paper", "branch_aware"):
@@ -202,7 +205,10 @@ class HybridExecutor(Executor):
         # Algorithm 1: no path -> s <- 0 for this step's choice; the hysteresis state carries on
         # (a lasting reset would leave a cold gate, p = 0.5 between the thresholds, reactive
         # for good after one blocked step).
-        s = self.s & ok if self.cfg.no_path == "reactive" else self.s
+        if self.cfg.switch == "rule":
+            s = ok
+        else:
+            s = self.s & ok if self.cfg.no_path == "reactive" else self.s
         if bool((~s).any()):
             a_rl = self.reactive.act(world).actions
         else:
@@ -289,40 +295,40 @@ class HybridExecutor(Executor):
 
 @dataclass
 class RuleExecutorConfig:
-    """`executor=rule`: planner, reactive policy when the planner has no path ("Base")."""
+    """`executor=rule`: planner, reactive policy when the planner has no path ("Base"). With
+    `fidelity`, it still estimates p_{i,t} with the warm gate (static) and hands it to the
+    allocator, without using it to switch: the ablation's CA (coupled allocator, fixed rule)."""
 
     name: str = "rule"
     avoid_robots: bool = False
-    checkpoint: str | None = None
+    checkpoint: str | None = None  # reactive policy; None = the shipped one
+    fidelity: bool = True  # report the warm gate's p to the allocator
+    gate_checkpoint: str | None = None  # None = the shipped warm gate
 
 
 @register_executor
-class RuleExecutor(Executor):
-    """The fixed rule of the ablation's Base: planner, reactive when the planner has no path."""
+class RuleExecutor(HybridExecutor):
+    """The fixed rule of the ablation: planner, reactive when the planner has no path; no
+    hysteresis, no recovery. Its p (warm gate, static) only feeds the allocator."""
 
     name = "rule"
+    gated = False
 
     @classmethod
-    def from_config(cls, option: RuleExecutorConfig, device: str | torch.device = "cpu", **_) -> RuleExecutor:
+    def from_config(cls, option: RuleExecutorConfig, device: str | torch.device = "cpu",
+                    seed: int = 0, **_) -> RuleExecutor:
         from vorl_trl.execution.rl_executor import RlExecutor
 
-        return cls(option, RlExecutor(option.checkpoint, device))
+        return cls(option, RlExecutor(option.checkpoint, device), seed)
 
-    def __init__(self, cfg: RuleExecutorConfig, reactive: Executor):
-        self.cfg, self.reactive = cfg, reactive
+    def __init__(self, cfg: RuleExecutorConfig, reactive: Executor, seed: int = 0):
+        hybrid = HybridExecutorConfig(name="rule", avoid_robots=cfg.avoid_robots, recovery=False,
+                                      switch="rule", checkpoint=cfg.checkpoint)
+        gate = GateConfig(name="warm_static", init="warm" if cfg.fidelity else "cold", online=False,
+                          checkpoint=cfg.gate_checkpoint)
+        super().__init__(hybrid, gate, reactive, seed)
+        self.rule = cfg
 
-    def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
-        self.reactive.reset(world, mask)
-
-    def act(self, world: World) -> ExecOutput:
-        a_plan, ok, _ = plan_step(world, world.goals, self.cfg.avoid_robots)
-        if bool((~ok).any()):
-            a_rl = self.reactive.act(world).actions
-            actions = torch.where(ok, a_plan, a_rl)
-        else:
-            actions = a_plan
-        branch = torch.where(ok, PLANNER, REACTIVE).to(torch.int8)
-        return ExecOutput(actions, branch)
-
-    def observe(self, world: World, out: ExecOutput, info: StepInfo) -> None:
-        self.reactive.observe(world, out, info)
+    def fidelity(self, world: World) -> torch.Tensor | None:
+        p = super().fidelity(world)
+        return p if self.rule.fidelity else None
