@@ -35,7 +35,8 @@ ppo:
   anneal_lr: false
 
 shaping:
-  progress: 0.05             # reward per cell of Manhattan progress to the goal held before the step
+  progress: 0.05             # reward per cell of progress to the goal held before the step
+  metric: bfs                # bfs: shortest-path distance on the known map (manhattan: |dx| + |dy|)
 
 eval:
   every_frames: 2_000_000    # deterministic rollouts on fresh worlds (and at the end)

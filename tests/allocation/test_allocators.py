@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 import torch
-from conftest import hand_world
+from hand_worlds import hand_world
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from hand_worlds import hand_world
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -18,32 +19,6 @@ from vorl_trl.planning.astar import (
     yield_to_lower,
 )
 from vorl_trl.planning.executor import EXECUTORS, PLANNER
-
-_CODE = {".": 1, "#": 2, "?": 0}
-
-
-def hand_world(rows, robots, goals, sense_radius=1):
-    """One world whose map M_t (and true map) is the ASCII `rows`."""
-    known = torch.tensor([[_CODE[ch] for ch in row] for row in rows], dtype=torch.int8)
-    H, W = known.shape
-    cfg = EnvConfig(
-        height=H,
-        width=W,
-        robots=len(robots),
-        dynamic_obstacles=0,
-        map="empty",
-        sense_radius=sense_radius,
-    )
-    world = World(cfg, 1, seed=0)
-    world.static = (known == 2).unsqueeze(0).contiguous()
-    world.known = known.unsqueeze(0).contiguous()
-    world.robot_pos = torch.tensor([robots], dtype=torch.long)
-    world.goals = torch.tensor([goals], dtype=torch.long)
-    world.t = torch.ones(1, dtype=torch.long)
-    world.done = torch.zeros(1, dtype=torch.bool)
-    world.refresh()
-    return world
-
 
 MAZE = [
     ".....#....",

@@ -112,7 +112,7 @@ def test_train_env__progress_term_is_manhattan_progress_to_the_held_goal():
     cfg = EnvConfig(size=12, robots=3, dynamic_obstacles=2)
     plain, shaped = (
         ExplorationEnv(cfg, 2, seed=3),
-        TrainExplorationEnv(cfg, 2, seed=3, progress=0.5),
+        TrainExplorationEnv(cfg, 2, seed=3, progress=0.5, metric="manhattan"),
     )
     td_p, td_s = plain.reset(), shaped.reset()
     gen = torch.Generator().manual_seed(0)
@@ -126,6 +126,38 @@ def test_train_env__progress_term_is_manhattan_progress_to_the_held_goal():
         extra = out_s["agents", "reward"] - out_p["agents", "reward"]
         assert torch.allclose(extra.squeeze(-1), 0.5 * gain.float())
         td_p, td_s = out_p, out_s
+
+
+def test_train_env__bfs_progress_rewards_the_detour_around_a_wall():
+    # Robot (6, 4), goal (6, 6) behind a wall in column 5 (gaps at rows 0 and 11). The shortest
+    # path goes down (12 cells) rather than up (14); in Manhattan terms both are a step away.
+    from vorl_trl.env.dynamics import FREE, OCCUPIED, UNKNOWN
+
+    cfg = EnvConfig(size=12, robots=1, dynamic_obstacles=0, p_occ=0.0)
+    static = torch.zeros(12, 12, dtype=torch.bool)
+    static[1:11, 5] = True
+    gains = {}
+    for metric in ("bfs", "manhattan"):
+        env = TrainExplorationEnv(cfg, 1, seed=0, progress=0.5, metric=metric)
+        for action, name in ((1, "up"), (2, "down"), (3, "left"), (4, "right")):
+            env.reset()
+            env.world.place(robot_pos=[[[6, 4]]], static=static)
+            known = torch.where(static, OCCUPIED, FREE).to(torch.int8)
+            known[:, 11] = UNKNOWN  # a frontier remains: the world is not done
+            env.world.known = known.unsqueeze(0).clone()
+            env.world.refresh()
+            env.world.goals[:] = torch.tensor([[[6, 6]]])
+            td = TensorDict({"agents": {"action": torch.tensor([[action]])}}, [1])
+            out = env.step(td)["next", "agents", "reward"].item()
+            gains[metric, name] = round((out - shaped_base(cfg, action != 4)) / 0.5)
+    assert [gains["bfs", a] for a in ("up", "down", "left", "right")] == [-1, 1, -1, 0]
+    assert [gains["manhattan", a] for a in ("up", "down", "left", "right")] == [-1, -1, -1, 0]
+
+
+def shaped_base(cfg: EnvConfig, moved: bool) -> float:
+    """The env's own reward of a step without collision or goal (RewardConfig)."""
+    r = cfg.reward
+    return r.step + (0.0 if moved else r.no_move)
 
 
 def test_train_env__redraws_worlds_explored_at_reset():

@@ -128,10 +128,9 @@ class FrontierAllocator(GoalProvider):
 def nearest_index(d: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """argmin of the int distances d [B, N, F] over mask -> [B, N] (-1 when the mask is empty);
     ties go to the lower index."""
-    F = d.shape[-1]
-    key = torch.where(mask, d.long(), UNREACHABLE) * F + torch.arange(F, device=d.device)
-    best = key.argmin(-1)
-    return torch.where(mask.any(-1), best, -1)
+    masked = torch.where(mask, d, UNREACHABLE)
+    best = masked.argmin(-1)  # torch.argmin returns the first of equal minima
+    return torch.where(masked.gather(-1, best.unsqueeze(-1)).squeeze(-1) < UNREACHABLE, best, -1)
 
 
 def observe_dynamic_marks(world: World, marks: torch.Tensor | None) -> torch.Tensor:

@@ -132,29 +132,14 @@ class World:
         """Start every world from a hand-made state (tests, scripted scenes): positions
         [B, N, 2] / [B, D, 2], headings [B, D], static [B, H, W]; the episode restarts at t = 0."""
         dev = self.device
-        if static is not None:
-            self.static = (
-                torch.as_tensor(static, dtype=torch.bool, device=dev)
-                .expand_as(self.static)
-                .contiguous()
-            )
-        self.robot_pos = (
-            torch.as_tensor(robot_pos, dtype=torch.long, device=dev)
-            .expand_as(self.robot_pos)
-            .contiguous()
-        )
-        if dyn_pos is not None:
-            self.dyn_pos = (
-                torch.as_tensor(dyn_pos, dtype=torch.long, device=dev)
-                .expand_as(self.dyn_pos)
-                .contiguous()
-            )
-        if dyn_heading is not None:
-            self.dyn_heading = (
-                torch.as_tensor(dyn_heading, dtype=torch.long, device=dev)
-                .expand_as(self.dyn_heading)
-                .contiguous()
-            )
+        # copy_ into the state tensors: an expanded input is never aliased (at B = 1 an
+        # expand + contiguous would be the caller's own tensor, and reset would overwrite it).
+        given = {"static": static, "robot_pos": robot_pos, "dyn_pos": dyn_pos,
+                 "dyn_heading": dyn_heading}  # fmt: skip
+        for name, value in given.items():
+            if value is not None:
+                state = getattr(self, name)
+                state.copy_(torch.as_tensor(value, dtype=state.dtype, device=dev).expand_as(state))
         everything = torch.ones(self.B, dtype=torch.bool, device=dev)
         for name in ("t", "collisions", "blocked"):
             getattr(self, name).zero_()

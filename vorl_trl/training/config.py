@@ -53,11 +53,14 @@ class ShapingConfig:
     """Reward terms added on top of the env's RewardConfig during training only
     (`vorl_trl.training.envs.TrainExplorationEnv`).
 
-    `progress`: per cell of Manhattan progress in one step towards the goal the robot held before
-    the step (negative for a step away); 0 turns it off.
+    `progress`: per cell of progress in one step towards the goal the robot held before the step
+    (negative for a step away); 0 turns it off. `metric`: how that distance is measured, `bfs`
+    (shortest path over the known-free cells, Manhattan where the goal is unreachable) or
+    `manhattan`.
     """
 
     progress: float = 0.05
+    metric: str = "bfs"
 
 
 @dataclass

@@ -13,7 +13,10 @@ from torchrl.envs import Compose, EnvBase, RewardSum, TensorDictPrimer, Transfor
 
 from vorl_trl.env import ExplorationEnv, GoalProvider, NearestFrontierGoals
 from vorl_trl.env.config import ConfigError, EnvConfig
+from vorl_trl.env.dynamics import FREE
 from vorl_trl.execution.policy import PolicyConfig
+from vorl_trl.planning.astar import goal_distances
+from vorl_trl.planning.distance import UNREACHABLE
 
 EPISODE_REWARD = ("agents", "episode_reward")
 REWARD = ("agents", "reward")
@@ -41,27 +44,46 @@ def make_goal_provider(option: Any, env_cfg: EnvConfig) -> GoalProvider:
 class TrainExplorationEnv(ExplorationEnv):
     """`ExplorationEnv` with two training-only changes (the evaluated env is untouched):
 
-    * progress shaping: each robot's reward gets `progress` * (Manhattan distance to the goal it
-      held before the step - distance to that same goal after the step). The goal it held counts,
-      not the next one: a frontier goal usually stops being a frontier (and is reassigned) on the
+    * progress shaping: each robot's reward gets `progress` * (distance to the goal it held
+      before the step - distance to that same goal after the step). The goal it held counts, not
+      the next one: a frontier goal usually stops being a frontier (and is reassigned) on the
       very step that brings the robot close enough to sense past it, so "reached" alone almost
-      never fires. Finished worlds are frozen and get 0.
+      never fires. Finished worlds are frozen and get 0. `metric="bfs"` (default) measures the
+      distance as the planner does, by BFS over the known-free cells of the shared map before
+      the step (so a detour around a wall is progress, and walking into a dead end is not);
+      where the goal is unreachable there it falls back to Manhattan. `metric="manhattan"` uses
+      the Manhattan distance throughout. Only the reward reads the map; the policy's
+      observation is unchanged (SPEC section 4).
     * worlds already explored at reset are redrawn: at p_occ near 0.45 the largest free component
       of a 64x64 map can be a few hundred cells, which 64 robots sense completely at t = 0; such a
       world would come out of reset done, which TorchRL rejects. Its next episode is taken.
     """
 
-    def __init__(self, *args, progress: float = 0.0, **kwargs):
+    def __init__(self, *args, progress: float = 0.0, metric: str = "bfs", **kwargs):
         super().__init__(*args, **kwargs)
+        if metric not in ("bfs", "manhattan"):
+            raise ConfigError(f"shaping.metric={metric!r}: use bfs or manhattan")
         self.progress = float(progress)
+        self.metric = metric
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         w = self.world
         pos, goal = w.robot_pos.clone(), w.goals.clone()  # [B, N, 2]
+        has_goal = goal[..., 0] >= 0  # [B, N]
+        if self.progress and self.metric == "bfs":
+            # [B, N, 5]: distance at the robot's cell and at the cells of actions 1..4
+            d = goal_distances(w.known == FREE, pos, goal, has_goal & ~w.done.unsqueeze(1))
         out = super()._step(tensordict)
         if self.progress:
-            has_goal = goal[..., 0] >= 0  # [B, N]
             gain = (goal - pos).abs().sum(-1) - (goal - w.robot_pos).abs().sum(-1)  # [B, N]
+            if self.metric == "bfs":
+                # Neighbouring cells differ by exactly 1 in BFS distance; entries not below
+                # the robot's own may be UNREACHABLE (the search stops at the robot).
+                action = tensordict.get(("agents", "action")).long()
+                moved = (w.robot_pos != pos).any(-1)
+                closer = d.gather(2, action.unsqueeze(2)).squeeze(2) < d[..., 0]
+                bfs_gain = torch.where(moved, torch.where(closer, 1, -1), 0)
+                gain = torch.where(d[..., 0] < UNREACHABLE, bfs_gain, gain)
             bonus = self.progress * (gain * has_goal).unsqueeze(-1).float()
             out.set(REWARD, out.get(REWARD) + bonus)
         return out
@@ -88,15 +110,16 @@ def make_train_env(
     seed: int,
     world_offset: int = 0,
     device: str | torch.device = "cpu",
+    metric: str = "bfs",
 ) -> EnvBase:
     """B=`num_envs` worlds (world ids from `world_offset`) of `TrainExplorationEnv` (progress
-    shaping when `progress` != 0), a per-robot episode return ("agents", "episode_reward") and, for a GRU
+    shaping by `metric` when `progress` != 0), a per-robot episode return ("agents", "episode_reward") and, for a GRU
     policy, a zero-initialised ("agents", "rnn_h") primer. A top-level function, so that
     `functools.partial` of it can be sent to collector worker processes."""
     base = TrainExplorationEnv(
         env_cfg, num_envs, seed=seed, device=device,
         goal_provider=make_goal_provider(allocator, env_cfg), world_offset=world_offset,
-        progress=progress,
+        progress=progress, metric=metric,
     )  # fmt: skip
     transforms = [RewardSum(in_keys=[REWARD], out_keys=[EPISODE_REWARD])]
     if policy_cfg.gru:

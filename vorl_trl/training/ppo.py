@@ -118,7 +118,7 @@ def make_collector(cfg: TrainConfig, actor, start_frames: int):
     env_fns = [
         functools.partial(
             make_train_env, cfg.env, cfg.policy, cfg.allocator, cfg.shaping.progress,
-            c.num_envs, cfg.seed, offset + w * c.num_envs, cfg.device,
+            c.num_envs, cfg.seed, offset + w * c.num_envs, cfg.device, cfg.shaping.metric,
         )
         for w in range(c.workers)
     ]  # fmt: skip

@@ -1,5 +1,5 @@
-"""Hand-made worlds for the allocation tests: an ASCII map of M_t ('.' free, '#' occupied,
-'?' unknown), robots and goals; the true map is taken to be the shared one."""
+"""Hand-made worlds for the planning and allocation tests: an ASCII map of M_t ('.' free,
+'#' occupied, '?' unknown), robots and goals; the true map is taken to be the shared one."""
 
 from __future__ import annotations
 
