@@ -8,3 +8,4 @@ conv_channels: [8, 16]
 hidden: 128
 gru: false
 obs_radius: 3
+goal_distance: true   # the window's goal-distance channel (README: reactive policy)

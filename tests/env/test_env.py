@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from vorl_trl.env import EnvConfig, ExplorationEnv, GoalProvider, make_env
+from vorl_trl.env import EnvConfig, ExplorationEnv, GoalProvider, World, make_env
 from vorl_trl.env.observation import local_observation
 
 
@@ -19,7 +19,7 @@ def test_env__keys_and_shapes():
     env = make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2)
     td = env.rollout(5)
     assert td.batch_size == (2, 5)
-    assert td["agents", "observation"].shape == (2, 5, 3, 5, 7, 7)
+    assert td["agents", "observation"].shape == (2, 5, 3, 6, 7, 7)
     assert td["next", "agents", "reward"].shape == (2, 5, 3, 1)
     assert td["next", "done"].shape == (2, 5, 1)
     assert td["agents", "action_mask"][..., 0].all()
@@ -63,6 +63,38 @@ def test_env__goal_channel_projects_far_goals_onto_the_border():
     window, goal_vec = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 3)
     assert window[0, 0, 4].nonzero().tolist() == [[0, 4]]
     assert goal_vec[0, 0].tolist() == pytest.approx([-0.5, 0.05])
+
+
+def test_env__goal_distance_channel_is_bfs_inside_the_window():
+    from vorl_trl.env.observation import window_goal_distance
+
+    rows = [  # '#' obstacle, 'G' goal, the robot at the centre (2, 2)
+        "..#..",
+        ".#G#.",
+        ".#.#.",
+        ".....",
+        "##.##",
+    ]
+    window = torch.zeros(1, 6, 5, 5)
+    for r, row in enumerate(rows):
+        for c, ch in enumerate(row):
+            window[0, 0, r, c] = ch == "#"
+            window[0, 4, r, c] = ch == "G"
+    d = (window_goal_distance(window)[0] * 25).round().int().tolist()
+    assert d[1][2] == 0 and d[2][2] == 1 and d[3][2] == 2 and d[4][2] == 3
+    assert d[3][0] == 4 and d[0][0] == 7 and d[0][1] == 8  # round the left wall, up column 0
+    assert d[1][1] == 25 and d[0][2] == 25  # obstacles: "no path"
+    # the numba kernel gives the same channel
+    cfg = EnvConfig(size=5, robots=1, dynamic_obstacles=0, sense_radius=2)
+    w = World(cfg, 1, seed=0)
+    static = window[0, 0].bool()
+    w.place(robot_pos=[[[2, 2]]], static=static)
+    w.known = torch.where(static, 2, 1).to(torch.int8).unsqueeze(0)
+    w.goals[:] = torch.tensor([[[1, 2]]])
+    ref, _ = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 2, backend="torch")
+    fast, _ = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 2, backend="numba")
+    assert torch.equal(ref, fast)
+    assert torch.equal((ref[0, 0, 5] * 25).round().int(), torch.tensor(d))
 
 
 class RecordingGoals(GoalProvider):

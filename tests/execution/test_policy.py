@@ -14,6 +14,7 @@ from vorl_trl.execution.policy import (
     default_checkpoint,
     load_policy,
     make_actor_critic,
+    policy_config_dict,
 )
 from vorl_trl.execution.rl_executor import RlExecutor
 from vorl_trl.planning.executor import EXECUTORS, REACTIVE
@@ -21,7 +22,7 @@ from vorl_trl.planning.executor import EXECUTORS, REACTIVE
 
 def _random_inputs(B: int, N: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
-    obs = (torch.rand(B, N, 5, 7, 7, generator=g) < 0.3).float()
+    obs = (torch.rand(B, N, 6, 7, 7, generator=g) < 0.3).float()
     goal_vec = torch.rand(B, N, 2, generator=g) * 2 - 1
     mask = torch.rand(B, N, 5, generator=g) < 0.4
     mask[..., 0] = True
@@ -84,7 +85,7 @@ def test_rl_executor__observation_matches_env():
 def test_rl_executor__loads_a_checkpoint_and_acts_feasibly(tmp_path, gru):
     net = _biased_net(gru)
     path = tmp_path / "policy.pt"
-    torch.save({"policy": net.state_dict(), "policy_config": {"gru": gru, "hidden": 128}}, path)
+    torch.save({"policy": net.state_dict(), "policy_config": policy_config_dict(net.cfg)}, path)
     loaded = load_policy(path)
     for a, b in zip(net.state_dict().values(), loaded.state_dict().values(), strict=True):
         assert torch.equal(a, b)
@@ -96,6 +97,25 @@ def test_rl_executor__loads_a_checkpoint_and_acts_feasibly(tmp_path, gru):
         assert out.actions.shape == (2, 3) and (out.branch == REACTIVE).all()
         assert world.action_mask().gather(-1, out.actions.unsqueeze(-1)).all()
         world.step(out.actions)
+
+
+def test_policy__checkpoint_without_goal_distance_key_reads_five_channels(tmp_path):
+    cfg = PolicyConfig(goal_distance=False)
+    net = EpomPolicy(cfg)
+    legacy = {k: v for k, v in policy_config_dict(cfg).items() if k != "goal_distance"}
+    torch.save({"policy": net.state_dict(), "policy_config": legacy}, tmp_path / "old.pt")
+    loaded = load_policy(tmp_path / "old.pt")
+    assert loaded.cfg.channels == 5
+    obs, goal_vec, mask = _random_inputs(2, 3)  # 6 channels: the 6th is ignored
+    assert torch.equal(loaded.act(obs, goal_vec, mask)[0], net.act(obs, goal_vec, mask)[0])
+
+
+def test_policy__closer_moves_read_the_goal_distance_channel():
+    from vorl_trl.execution.policy import closer_moves
+
+    d = torch.full((1, 3, 3), 0.5)
+    d[0, 0, 1], d[0, 2, 1], d[0, 1, 0], d[0, 1, 2] = 0.4, 0.6, 1.0, 0.4  # up, down, left, right
+    assert closer_moves(d).tolist() == [[1.0, 0.0, 0.0, 1.0]]
 
 
 @pytest.mark.skipif(not default_checkpoint().is_file(), reason="no shipped checkpoint yet")

@@ -309,13 +309,14 @@ def _step_kernel(
 
 
 def _observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, out_goal_vec):
-    """Same as observation.local_observation: out_window [B, N, 5, S, S] float32 (zeroed
+    """Same as observation.local_observation: out_window [B, N, 6, S, S] float32 (zeroed
     here), out_goal_vec [B, N, 2] float32."""
     B, H, W = known.shape
     N = robot_pos.shape[1]
     D = dyn_pos.shape[1]
     S = 2 * radius + 1
     for b in numba.prange(B):
+        queue = np.empty(S * S, dtype=np.int64)
         occ = np.zeros(H * W, dtype=np.int8)
         for j in range(D):
             occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] |= 1
@@ -357,6 +358,37 @@ def _observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, ou
             else:
                 out_goal_vec[b, i, 0] = 0.0
                 out_goal_vec[b, i, 1] = 0.0
+            _window_bfs(out_window[b, i], S, queue)
+
+
+@numba.njit(cache=True, nogil=True)
+def _window_bfs(win, S, queue):  # pragma: no cover
+    """Channel 5 of one robot's window win [6, S, S] (observation.window_goal_distance): BFS
+    from the goal cell of channel 4 over the cells not obstacles in channel 0."""
+    big = np.float32(S * S)
+    dist = win[5]
+    head, tail = 0, 0
+    for r in range(S):
+        for c in range(S):
+            if win[4, r, c] > 0.5:
+                dist[r, c] = 0.0
+                queue[tail] = r * S + c
+                tail += 1
+            else:
+                dist[r, c] = big
+    while head < tail:
+        cell = queue[head]
+        head += 1
+        r, c = cell // S, cell % S
+        for a in range(1, 5):
+            rr, cc = r + _DR[a], c + _DC[a]
+            if 0 <= rr < S and 0 <= cc < S and win[0, rr, cc] <= 0.5 and dist[rr, cc] == big:
+                dist[rr, cc] = dist[r, c] + 1
+                queue[tail] = rr * S + cc
+                tail += 1
+    for r in range(S):
+        for c in range(S):
+            dist[r, c] = dist[r, c] / big
 
 
 def _action_mask_kernel(known, robot_pos, out_mask):

@@ -39,7 +39,10 @@ class PolicyConfig:
     `conv_channels`: 3x3 'valid' convolutions over the window (each shrinks it by 2 cells);
     `hidden`: width of the fully connected layer that joins the window features with the goal
     offset and the action mask; `gru`: a GRU cell of width `hidden` after it (recurrent memory,
-    off by default for speed); `obs_radius`: R_obs of the window the network was built for.
+    off by default for speed); `obs_radius`: R_obs of the window the network was built for;
+    `goal_distance`: read the window's goal-distance channel (CHANNELS[5]) and, beside the goal
+    offset, which of the 4 moves is strictly closer to the goal by it (False: the first 5
+    channels only, as checkpoints made before that channel existed).
     """
 
     name: str = "epom"
@@ -47,6 +50,11 @@ class PolicyConfig:
     hidden: int = 128
     gru: bool = False
     obs_radius: int = 3
+    goal_distance: bool = True
+
+    @property
+    def channels(self) -> int:
+        return len(CHANNELS) if self.goal_distance else len(CHANNELS) - 1
 
     @property
     def side(self) -> int:
@@ -74,6 +82,15 @@ def goal_features(goal_vec: torch.Tensor) -> torch.Tensor:
     return torch.cat((goal_vec, direction), -1)
 
 
+def closer_moves(dist: torch.Tensor) -> torch.Tensor:
+    """[M, S, S] goal-distance channel -> [M, 4]: 1 where the cell of move up, down, left, right
+    from the centre is strictly closer to the goal than the centre."""
+    r = dist.shape[-1] // 2
+    centre = dist[:, r, r].unsqueeze(1)
+    nbrs = torch.stack((dist[:, r - 1, r], dist[:, r + 1, r], dist[:, r, r - 1], dist[:, r, r + 1]), 1)
+    return (nbrs < centre).float()
+
+
 class EpomTrunk(nn.Module):
     """(observation [*, C, S, S], goal_vec [*, 2], action_mask [*, 5] [, h [*, hidden]]) ->
     features [*, hidden] (and the next GRU state [*, hidden] when `cfg.gru`)."""
@@ -82,12 +99,13 @@ class EpomTrunk(nn.Module):
         super().__init__()
         self.cfg = cfg
         layers: list[nn.Module] = []
-        cin, side = len(CHANNELS), cfg.side
+        cin, side = cfg.channels, cfg.side
         for cout in cfg.conv_channels:
             layers += [nn.Conv2d(cin, cout, 3), nn.ReLU()]
             cin, side = cout, side - 2
         self.conv = nn.Sequential(*layers, nn.Flatten())
-        self.fc = nn.Sequential(nn.Linear(cin * side * side + 4 + N_ACTIONS, cfg.hidden), nn.ReLU())
+        extra = 4 + N_ACTIONS + (4 if cfg.goal_distance else 0)
+        self.fc = nn.Sequential(nn.Linear(cin * side * side + extra, cfg.hidden), nn.ReLU())
         self.gru = nn.GRUCell(cfg.hidden, cfg.hidden) if cfg.gru else None
 
     def forward(
@@ -98,10 +116,15 @@ class EpomTrunk(nn.Module):
         h: torch.Tensor | None = None,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         lead = obs.shape[:-3]
-        x = self.conv(obs.reshape(-1, *obs.shape[-3:]))  # [M, F]
-        x = torch.cat(
-            (x, goal_features(goal_vec.reshape(-1, 2)), mask.reshape(-1, N_ACTIONS).float()), 1
-        )
+        obs = obs.reshape(-1, *obs.shape[-3:])[:, : self.cfg.channels]  # [M, C, S, S]
+        feats = [
+            self.conv(obs),  # [M, F]
+            goal_features(goal_vec.reshape(-1, 2)),
+            mask.reshape(-1, N_ACTIONS).float(),
+        ]
+        if self.cfg.goal_distance:
+            feats.append(closer_moves(obs[:, -1]))
+        x = torch.cat(feats, 1)
         x = self.fc(x)  # [M, hidden]
         if self.gru is None:
             return x.view(*lead, -1)
@@ -192,6 +215,9 @@ def default_checkpoint() -> Path:
 
 
 def policy_config_from_dict(d: dict) -> PolicyConfig:
+    """The PolicyConfig a checkpoint was saved with (one saved before `goal_distance` existed
+    did not read that channel)."""
+    d = {"goal_distance": False, **d}
     return PolicyConfig(**{k: v for k, v in d.items() if k in PolicyConfig.__dataclass_fields__})
 
 
