@@ -82,6 +82,15 @@ class FrontierAllocator(GoalProvider):
         super().__init__(reassign_every)
         self.cfg = cfg if cfg is not None else self.config_class()
         self.dyn_marks: torch.Tensor | None = None  # [B, H, W] bool, see `observe_dynamic_marks`
+        self.approaching: torch.Tensor | None = None  # [B, N] bool: holds an `approach_goals` goal
+
+    def stale(self, world: World) -> torch.Tensor:
+        """An approach goal is not a frontier by design: it is kept until the robot reaches it
+        or the periodic round (not reassigned, at the cost of three BFS, on every step)."""
+        stale = super().stale(world)
+        if self.approaching is not None and self.approaching.shape == stale.shape:
+            stale = stale & ~self.approaching
+        return stale
 
     def update(
         self, world: World, fidelity: torch.Tensor | None = None, mask: torch.Tensor | None = None
@@ -110,6 +119,7 @@ class FrontierAllocator(GoalProvider):
             )
         index = torch.where(need, self.choose(Round(world, need, fidelity, fr, d)), -1)  # [B, N]
         goals = cells_at(fr, index)
+        approaching = torch.zeros_like(need)
         if getattr(self.cfg, "approach_unreachable", False):
             stuck = need & (index < 0) & fr.valid.any(1, keepdim=True)
             if bool(stuck.any()):
@@ -118,6 +128,10 @@ class FrontierAllocator(GoalProvider):
                     marks = observe_dynamic_marks(world, None)
                 approach = approach_goals(world, stuck, fr, marks)
                 goals = torch.where(stuck.unsqueeze(2), approach, goals)
+                approaching = stuck & (approach[..., 0] >= 0)
+        if self.approaching is None or self.approaching.shape != need.shape:
+            self.approaching = torch.zeros_like(need)
+        self.approaching = torch.where(need, approaching, self.approaching)
         return goals
 
     def choose(self, rnd: Round) -> torch.Tensor:

@@ -27,9 +27,13 @@ class GoalProvider:
         goals = world.goals
         none = goals[..., 0] < 0
         reached = (world.robot_pos == goals).all(2)
-        stale = ~gather_cells(world.frontier, goals, fill=False)
+        stale = self.stale(world)
         periodic = (world.t % self.reassign_every == 0).unsqueeze(1)
         return (none | reached | stale | periodic) & ~world.done.unsqueeze(1)
+
+    def stale(self, world: World) -> torch.Tensor:
+        """[B, N] bool: the robot's goal is no longer a frontier."""
+        return ~gather_cells(world.frontier, world.goals, fill=False)
 
     def update(
         self, world: World, fidelity: torch.Tensor | None = None, mask: torch.Tensor | None = None
