@@ -208,6 +208,24 @@ def test_approach_goals__goes_next_to_the_mark_in_the_way():
     assert approach_goals(world, robots, fr, marks)[0].tolist() == [[1, 2]]
 
 
+def test_approach_goal__kept_until_reached_or_the_periodic_round():
+    rows = ["#######", "#..#..?", "#######"]  # cut off from the frontier (1,5) by a mark at (1,3)
+    world = hand_world(rows, [(1, 1)])
+    alloc = GreedyAllocator(reassign_every=10)
+    alloc.dyn_marks = torch.zeros(1, 3, 7, dtype=torch.bool)
+    alloc.dyn_marks[0, 1, 3] = True
+    need = torch.ones(1, 1, dtype=torch.bool)
+    world.goals = alloc.assign(world, need, torch.ones(1, 1))
+    assert world.goals[0].tolist() == [[1, 2]] and alloc.approaching.all()
+    world.t[:] = 3  # not a frontier, yet not due: no recomputation on every step
+    assert not alloc.due(world).any()
+    world.t[:] = 10  # the periodic round
+    assert alloc.due(world).all()
+    world.t[:] = 3
+    world.robot_pos[:] = torch.tensor([1, 2])  # reached
+    assert alloc.due(world).all()
+
+
 def test_observe_dynamic_marks__window_takes_what_is_seen_now():
     cfg = EnvConfig(size=9, robots=1, dynamic_obstacles=1, map="empty", sense_radius=1)
     world = World(cfg, 1, seed=0)
