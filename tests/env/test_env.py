@@ -65,36 +65,49 @@ def test_env__goal_channel_projects_far_goals_onto_the_border():
     assert goal_vec[0, 0].tolist() == pytest.approx([-0.5, 0.05])
 
 
-def test_env__goal_distance_channel_is_bfs_inside_the_window():
+def _field(rows: list[str], offset: tuple[int, int], goal: bool = True) -> torch.Tensor:
     from vorl_trl.env.observation import window_goal_distance
 
-    rows = [  # '#' obstacle, 'G' goal, the robot at the centre (2, 2)
-        "..#..",
-        ".#G#.",
-        ".#.#.",
-        ".....",
-        "##.##",
-    ]
-    window = torch.zeros(1, 6, 5, 5)
-    for r, row in enumerate(rows):
-        for c, ch in enumerate(row):
-            window[0, 0, r, c] = ch == "#"
-            window[0, 4, r, c] = ch == "G"
-    d = (window_goal_distance(window)[0] * 25).round().int().tolist()
-    assert d[1][2] == 0 and d[2][2] == 1 and d[3][2] == 2 and d[4][2] == 3
-    assert d[3][0] == 4 and d[0][0] == 7 and d[0][1] == 8  # round the left wall, up column 0
-    assert d[1][1] == 25 and d[0][2] == 25  # obstacles: "no path"
-    # the numba kernel gives the same channel
-    cfg = EnvConfig(size=5, robots=1, dynamic_obstacles=0, sense_radius=2)
-    w = World(cfg, 1, seed=0)
-    static = window[0, 0].bool()
-    w.place(robot_pos=[[[2, 2]]], static=static)
-    w.known = torch.where(static, 2, 1).to(torch.int8).unsqueeze(0)
-    w.goals[:] = torch.tensor([[[1, 2]]])
-    ref, _ = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 2, backend="torch")
-    fast, _ = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 2, backend="numba")
-    assert torch.equal(ref, fast)
-    assert torch.equal((ref[0, 0, 5] * 25).round().int(), torch.tensor(d))
+    obstacle = torch.tensor([[ch == "#" for ch in row] for row in rows]).unsqueeze(0)
+    return window_goal_distance(obstacle, torch.tensor([offset]), torch.tensor([goal]))[0]
+
+
+def test_env__goal_distance_channel_inside_the_window_is_bfs_from_the_goal():
+    from vorl_trl.execution.policy import closer_moves
+
+    rows = ["..#..", ".#.#.", ".#.#.", ".....", "##.##"]  # robot at the centre (2, 2)
+    field = _field(rows, (-1, 0))  # goal (1, 2): one cell up, walled in but for its bottom
+    d = ((field - 0.5) * 10).round().int() + 1  # back to path lengths (S = 5: 2S = 10)
+    assert d[1, 2] == 0 and d[3, 2] == 2 and d[3, 0] == 4 and d[2, 0] == 5
+    assert field[1, 1] == 1.0 and field[0, 2] == 1.0  # obstacles: no path
+    assert closer_moves(field.unsqueeze(0)).tolist() == [[1.0, 0.0, 0.0, 0.0]]
+
+
+def test_env__goal_distance_channel_outside_leaves_by_the_best_border_cell():
+    from vorl_trl.execution.policy import closer_moves
+
+    # goal 10 rows up, a one-cell wall right above the robot: around it, not back (d 12 vs 14)
+    around = [".....", ".....", ".....", ".....", "....."]
+    around[1] = "..#.."
+    assert closer_moves(_field(around, (-10, 0)).unsqueeze(0)).tolist() == [[0.0, 0.0, 1.0, 1.0]]
+    # a wider wall: leaving by the side borders ties with going back (optimistic Manhattan)
+    wide = [".....", ".###.", ".....", ".....", "....."]
+    assert closer_moves(_field(wide, (-10, 0)).unsqueeze(0)).tolist() == [[0.0, 1.0, 1.0, 1.0]]
+    assert (_field(wide, (-10, 0), goal=False) == 1.0).all()  # no goal: no information
+
+
+def test_env__goal_distance_channel_numba_equals_torch():
+    gen = torch.Generator().manual_seed(0)
+    cfg = EnvConfig(size=16, robots=6, dynamic_obstacles=6, p_occ=0.35)
+    w = World(cfg, 8, seed=2)
+    for _ in range(3):
+        w.goals = torch.randint(-1, 16, (8, 6, 2), generator=gen)
+        w.goals[..., 1] = torch.where(w.goals[..., 0] < 0, -1, w.goals[..., 1].clamp(min=0))
+        for r in (1, 3, 5):
+            ref = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, r, backend="torch")
+            fast = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, r, backend="numba")
+            assert torch.equal(ref[0], fast[0]) and torch.equal(ref[1], fast[1])
+        w.step(torch.randint(0, 5, (8, 6), generator=gen))
 
 
 class RecordingGoals(GoalProvider):

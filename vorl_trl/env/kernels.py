@@ -316,7 +316,7 @@ def _observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, ou
     D = dyn_pos.shape[1]
     S = 2 * radius + 1
     for b in numba.prange(B):
-        queue = np.empty(S * S, dtype=np.int64)
+        scratch = np.empty((S, S), dtype=np.int64)
         occ = np.zeros(H * W, dtype=np.int8)
         for j in range(D):
             occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] |= 1
@@ -358,37 +358,48 @@ def _observation_kernel(known, dyn_pos, robot_pos, goals, radius, out_window, ou
             else:
                 out_goal_vec[b, i, 0] = 0.0
                 out_goal_vec[b, i, 1] = 0.0
-            _window_bfs(out_window[b, i], S, queue)
+            _window_field(out_window[b, i], S, gr - r0, gc - c0, gr >= 0, scratch)
 
 
 @numba.njit(cache=True, nogil=True)
-def _window_bfs(win, S, queue):  # pragma: no cover
-    """Channel 5 of one robot's window win [6, S, S] (observation.window_goal_distance): BFS
-    from the goal cell of channel 4 over the cells not obstacles in channel 0."""
-    big = np.float32(S * S)
-    dist = win[5]
-    head, tail = 0, 0
+def _window_field(win, S, gr, gc, has_goal, dist):  # pragma: no cover
+    """Channel 5 of one robot's window win [6, S, S] (observation.window_goal_distance):
+    gr, gc the goal offset in cells; dist [S, S] int64 scratch. Bellman-Ford sweeps until no
+    cell improves (unit steps; sources: the goal cell, or the border when it is outside)."""
+    R = S // 2
+    big = 1 << 20
+    inside = abs(gr) <= R and abs(gc) <= R
     for r in range(S):
         for c in range(S):
-            if win[4, r, c] > 0.5:
-                dist[r, c] = 0.0
-                queue[tail] = r * S + c
-                tail += 1
+            h = abs(gr - (r - R)) + abs(gc - (c - R))
+            passable = win[0, r, c] <= 0.5 or h == 0
+            on_edge = r == 0 or r == S - 1 or c == 0 or c == S - 1
+            source = h == 0 if inside else (on_edge and passable)
+            dist[r, c] = h if (has_goal and source) else big
+    changed = True
+    while changed:
+        changed = False
+        for r in range(S):
+            for c in range(S):
+                h = abs(gr - (r - R)) + abs(gc - (c - R))
+                if win[0, r, c] > 0.5 and h != 0:
+                    continue
+                best = dist[r, c]
+                for a in range(1, 5):
+                    rr, cc = r + _DR[a], c + _DC[a]
+                    if 0 <= rr < S and 0 <= cc < S and dist[rr, cc] + 1 < best:
+                        best = dist[rr, cc] + 1
+                if best < dist[r, c]:
+                    dist[r, c] = best
+                    changed = True
+    centre = dist[R, R]
+    for r in range(S):
+        for c in range(S):
+            if dist[r, c] < big and centre < big:
+                v = np.float32(dist[r, c] - centre) / np.float32(2 * S) + np.float32(0.5)
+                win[5, r, c] = min(max(v, np.float32(0.0)), np.float32(1.0))
             else:
-                dist[r, c] = big
-    while head < tail:
-        cell = queue[head]
-        head += 1
-        r, c = cell // S, cell % S
-        for a in range(1, 5):
-            rr, cc = r + _DR[a], c + _DC[a]
-            if 0 <= rr < S and 0 <= cc < S and win[0, rr, cc] <= 0.5 and dist[rr, cc] == big:
-                dist[rr, cc] = dist[r, c] + 1
-                queue[tail] = rr * S + cc
-                tail += 1
-    for r in range(S):
-        for c in range(S):
-            dist[r, c] = dist[r, c] / big
+                win[5, r, c] = 1.0
 
 
 def _action_mask_kernel(known, robot_pos, out_mask):

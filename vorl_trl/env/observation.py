@@ -25,7 +25,7 @@ def local_observation(
     Returns window [B, N, 6, 2r+1, 2r+1] float32 (cells off the grid are obstacles, neither
     unknown nor holding anyone) and goal_vec [B, N, 2] in [-1, 1] (offset / (H, W), zero without
     a goal). The goal cell is projected onto the window border when it lies outside.
-    Channel 5 is computed from the other channels of the window alone (`window_goal_distance`).
+    Channel 5 is computed from the obstacle channel and the goal offset (`window_goal_distance`).
     backend: "torch", "numba" (CPU kernel, same values) or "auto" (numba on the CPU).
     """
     if backend == "numba" or (backend == "auto" and known.device.type == "cpu"):
@@ -47,39 +47,61 @@ def local_observation(
         (obstacle.view(B, N, -1), dynamic.view(B, N, -1), robots, unknown.view(B, N, -1), goal),
         dim=2,
     ).view(B, N, 5, side, side).float()
-    window = torch.cat((window, window_goal_distance(window).unsqueeze(2)), 2)
+    field = window_goal_distance(
+        window[:, :, 0].reshape(B * N, side, side) > 0.5,
+        (goals - robot_pos).view(B * N, 2),
+        has_goal.view(B * N),
+    )
+    window = torch.cat((window, field.view(B, N, 1, side, side)), 2)
     scale = torch.tensor([H, W], device=known.device, dtype=torch.float32)
     goal_vec = ((goals - robot_pos).float() / scale).clamp(-1, 1) * has_goal.unsqueeze(-1)
     return window, goal_vec
 
 
-def window_goal_distance(window: torch.Tensor) -> torch.Tensor:
-    """The goal-distance channel: [*, >=5, S, S] window -> [*, S, S] float32.
+def window_goal_distance(
+    obstacle: torch.Tensor, offset: torch.Tensor, has_goal: torch.Tensor
+) -> torch.Tensor:
+    """The goal-distance channel: a local path estimate to the goal, from o_{i,t} alone.
 
-    BFS distance d from the goal cell of the window (channel 4: the goal or its projection on
-    the border) over the cells that are not obstacles (channel 0; unknown cells and cells
-    holding robots count as passable, the goal cell always does), 4-connected and inside the
-    window only, as d / S^2; 1 where no path inside the window or no goal. It reads nothing but
-    the window, so it adds no information beyond o_{i,t}: it hands the network the local detour
-    around a wall, which a small CNN trained by PPO otherwise learns slowly.
+    obstacle [M, S, S] bool (the window's obstacle channel), offset [M, 2] long (goal - robot,
+    in cells), has_goal [M] bool -> [M, S, S] float32. d(c) is the shortest 4-connected path
+    inside the window over cells that are not obstacles (unknown cells and robots count as
+    free, the goal cell always does) to the goal cell when it lies in the window; when it lies
+    outside, to any border cell b plus the Manhattan distance from b to the goal (beyond the
+    window, free space is assumed, as D* Lite does for unknown space). The channel is (d(c) - d(centre)) / (2S) + 1/2 clamped to
+    [0, 1]: 1/2 at the robot, below it for cells closer to the goal, 1 where no path or no
+    goal. It hands the network the detour around a wall in view, which a small CNN trained by
+    PPO otherwise learns slowly; it adds nothing beyond the window and the goal offset.
     """
-    lead, S = window.shape[:-3], window.shape[-1]
-    obstacle = window[..., 0, :, :].reshape(-1, S, S) > 0.5
-    goal = window[..., 4, :, :].reshape(-1, S, S) > 0.5
-    big = float(S * S)
+    M, S, _ = obstacle.shape
+    R = S // 2
+    dev = obstacle.device
+    big = 1 << 20
+    rel = torch.arange(S, device=dev) - R  # [S] cell offsets in the window
+    dr = offset[:, 0].view(M, 1, 1) - rel.view(1, S, 1)
+    dc = offset[:, 1].view(M, 1, 1) - rel.view(1, 1, S)
+    h = dr.abs() + dc.abs()  # [M, S, S] Manhattan from each cell to the goal
+    border = torch.zeros(S, S, dtype=torch.bool, device=dev)
+    border[0], border[-1], border[:, 0], border[:, -1] = True, True, True, True
+    goal = h == 0
+    inside = goal.flatten(1).any(1).view(M, 1, 1)
     passable = ~obstacle | goal
-    d = torch.where(goal, 0.0, big)
-    pad = torch.full((d.shape[0], S + 2, S + 2), big, device=window.device)
+    source = torch.where(inside, goal, border & passable) & has_goal.view(M, 1, 1)
+    init = torch.where(source, h, big)
+    d = init
+    pad = torch.full((M, S + 2, S + 2), big, dtype=d.dtype, device=dev)
     for _ in range(S * S):  # a path inside the window has fewer than S^2 cells
         pad[:, 1:-1, 1:-1] = d
         up, down = pad[:, :-2, 1:-1], pad[:, 2:, 1:-1]
         left, right = pad[:, 1:-1, :-2], pad[:, 1:-1, 2:]
         near = torch.minimum(torch.minimum(up, down), torch.minimum(left, right)) + 1
-        new = torch.where(passable, torch.minimum(d, near), big)
+        new = torch.where(passable, torch.minimum(init, near.clamp(max=big)), big)
         if torch.equal(new, d):
             break
         d = new
-    return (d.clamp(max=big) / big).view(*lead, S, S)
+    centre = d[:, R, R].view(M, 1, 1)
+    out = ((d - centre).float() / (2 * S) + 0.5).clamp(0.0, 1.0)
+    return torch.where((d < big) & (centre < big), out, 1.0)
 
 
 def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius):

@@ -84,7 +84,7 @@ def goal_features(goal_vec: torch.Tensor) -> torch.Tensor:
 
 def closer_moves(dist: torch.Tensor) -> torch.Tensor:
     """[M, S, S] goal-distance channel -> [M, 4]: 1 where the cell of move up, down, left, right
-    from the centre is strictly closer to the goal than the centre."""
+    from the centre is strictly closer to the goal than the centre (by that channel)."""
     r = dist.shape[-1] // 2
     centre = dist[:, r, r].unsqueeze(1)
     nbrs = torch.stack((dist[:, r - 1, r], dist[:, r + 1, r], dist[:, r, r - 1], dist[:, r, r + 1]), 1)
