@@ -19,7 +19,7 @@ def test_env__keys_and_shapes():
     env = make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2)
     td = env.rollout(5)
     assert td.batch_size == (2, 5)
-    assert td["agents", "observation"].shape == (2, 5, 3, 6, 7, 7)
+    assert td["agents", "observation"].shape == (2, 5, 3, 7, 7, 7)
     assert td["next", "agents", "reward"].shape == (2, 5, 3, 1)
     assert td["next", "done"].shape == (2, 5, 1)
     assert td["agents", "action_mask"][..., 0].all()
@@ -46,7 +46,7 @@ def test_env__observation_matches_world():
     td = env.reset()
     w = env.world
     window, goal_vec = local_observation(
-        w.known, w.dyn_pos, w.robot_pos, w.goals, 3, backend="torch"
+        w.known, w.dyn_pos, w.robot_pos, w.goals, 3, w.visited, backend="torch"
     )
     assert torch.equal(td["agents", "observation"], window)
     assert torch.equal(td["agents", "goal_vec"], goal_vec)
@@ -96,6 +96,20 @@ def test_env__goal_distance_channel_outside_leaves_by_the_best_border_cell():
     assert (_field(wide, (-10, 0), goal=False) == 1.0).all()  # no goal: no information
 
 
+def test_env__visited_channel_is_the_robots_own_trail():
+    cfg = EnvConfig(size=9, robots=2, dynamic_obstacles=0, map="empty", sense_radius=2)
+    w = World(cfg, 1, seed=0)
+    w.place(robot_pos=[[[4, 4], [0, 0]]])
+    w.step(torch.tensor([[4, 0]]))  # robot 0 right to (4, 5); robot 1 stays
+    w.step(torch.tensor([[2, 0]]))  # down to (5, 5)
+    window, _ = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 2, w.visited)
+    trail = window[0, 0, 6]  # centre (2, 2) = (5, 5); (4, 4) is (1, 1), (4, 5) is (1, 2)
+    assert trail.nonzero().tolist() == [[1, 1], [1, 2], [2, 2]]
+    assert window[0, 1, 6].nonzero().tolist() == [[2, 2]]  # robot 1: only its own cell
+    blank, _ = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, 2)
+    assert not blank[..., 6, :, :].any()
+
+
 def test_env__goal_distance_channel_numba_equals_torch():
     gen = torch.Generator().manual_seed(0)
     cfg = EnvConfig(size=16, robots=6, dynamic_obstacles=6, p_occ=0.35)
@@ -104,9 +118,11 @@ def test_env__goal_distance_channel_numba_equals_torch():
         w.goals = torch.randint(-1, 16, (8, 6, 2), generator=gen)
         w.goals[..., 1] = torch.where(w.goals[..., 0] < 0, -1, w.goals[..., 1].clamp(min=0))
         for r in (1, 3, 5):
-            ref = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, r, backend="torch")
-            fast = local_observation(w.known, w.dyn_pos, w.robot_pos, w.goals, r, backend="numba")
-            assert torch.equal(ref[0], fast[0]) and torch.equal(ref[1], fast[1])
+            for trail in (None, w.visited):
+                args = (w.known, w.dyn_pos, w.robot_pos, w.goals, r, trail)
+                ref = local_observation(*args, backend="torch")
+                fast = local_observation(*args, backend="numba")
+                assert torch.equal(ref[0], fast[0]) and torch.equal(ref[1], fast[1])
         w.step(torch.randint(0, 5, (8, 6), generator=gen))
 
 

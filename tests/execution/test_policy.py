@@ -22,7 +22,7 @@ from vorl_trl.planning.executor import EXECUTORS, REACTIVE
 
 def _random_inputs(B: int, N: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
-    obs = (torch.rand(B, N, 6, 7, 7, generator=g) < 0.3).float()
+    obs = (torch.rand(B, N, 7, 7, 7, generator=g) < 0.3).float()
     goal_vec = torch.rand(B, N, 2, generator=g) * 2 - 1
     mask = torch.rand(B, N, 5, generator=g) < 0.4
     mask[..., 0] = True
@@ -100,13 +100,14 @@ def test_rl_executor__loads_a_checkpoint_and_acts_feasibly(tmp_path, gru):
 
 
 def test_policy__checkpoint_without_goal_distance_key_reads_five_channels(tmp_path):
-    cfg = PolicyConfig(goal_distance=False)
+    cfg = PolicyConfig(goal_distance=False, visited=False)
     net = EpomPolicy(cfg)
-    legacy = {k: v for k, v in policy_config_dict(cfg).items() if k != "goal_distance"}
+    new = ("goal_distance", "visited")
+    legacy = {k: v for k, v in policy_config_dict(cfg).items() if k not in new}
     torch.save({"policy": net.state_dict(), "policy_config": legacy}, tmp_path / "old.pt")
     loaded = load_policy(tmp_path / "old.pt")
     assert loaded.cfg.channels == 5
-    obs, goal_vec, mask = _random_inputs(2, 3)  # 6 channels: the 6th is ignored
+    obs, goal_vec, mask = _random_inputs(2, 3)  # 7 channels: the last two are ignored
     assert torch.equal(loaded.act(obs, goal_vec, mask)[0], net.act(obs, goal_vec, mask)[0])
 
 

@@ -85,6 +85,22 @@ def test_train__resume_continues_frames_and_optimizer(first_run, tmp_path):
     assert float(steps[1]) == float(steps[0]) + 2  # 2 more minibatches on the same Adam state
 
 
+def test_train__resume_grows_a_new_input_channel_with_zero_weights(tmp_path):
+    from vorl_trl.execution.policy import PolicyConfig
+
+    old_dir = tmp_path / "old"
+    train(tiny_config(128, policy=PolicyConfig(visited=False)), old_dir)
+    old = load_checkpoint(old_dir / "checkpoints" / "last.pt")
+    assert old["policy"]["trunk.conv.0.weight"].shape[1] == 6
+    cfg = tiny_config(256, resume=str(old_dir / "checkpoints" / "last.pt"))
+    cfg.ppo.lr = 0.0  # the resumed step leaves the weights as loaded
+    train(cfg, tmp_path / "new")
+    new = load_checkpoint(tmp_path / "new" / "checkpoints" / "last.pt")
+    w_old, w_new = old["policy"]["trunk.conv.0.weight"], new["policy"]["trunk.conv.0.weight"]
+    assert w_new.shape[1] == 7 and new["frames"] == 256
+    assert torch.equal(w_new[:, :6], w_old) and not w_new[:, 6].any()
+
+
 def test_train_config__rejects_partial_env_steps():
     cfg = tiny_config()
     cfg.collector.frames_per_batch = 100  # not a multiple of 4 worlds x 2 robots

@@ -73,7 +73,7 @@ class ExplorationEnv(EnvBase):
     def _observe(self, reached: torch.Tensor) -> TensorDict:
         w = self.world
         window, goal_vec = local_observation(
-            w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs
+            w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs, w.visited
         )
         agents = TensorDict(
             {

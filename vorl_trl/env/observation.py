@@ -8,7 +8,7 @@ import torch.nn.functional as F
 from vorl_trl.env.dynamics import OCCUPIED, UNKNOWN, flat_index, member, window_cells
 from vorl_trl.env.kernels import observation_kernel
 
-CHANNELS = ("obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance")
+CHANNELS = ("obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited")
 
 
 def local_observation(
@@ -17,19 +17,22 @@ def local_observation(
     robot_pos: torch.Tensor,
     goals: torch.Tensor,
     radius: int,
+    visited: torch.Tensor | None = None,
     backend: str = "auto",
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Channels of CHANNELS over a (2r+1)^2 window, and the goal offset.
 
     known [B, H, W] int8; dyn_pos [B, D, 2]; robot_pos, goals [B, N, 2] (goal -1 = none).
-    Returns window [B, N, 6, 2r+1, 2r+1] float32 (cells off the grid are obstacles, neither
+    visited [B, N, H*W] bool: the cells each robot has stood on this episode (its own memory,
+    `World.visited`; None: none). Returns window [B, N, 7, 2r+1, 2r+1] float32 (cells off the grid are obstacles, neither
     unknown nor holding anyone) and goal_vec [B, N, 2] in [-1, 1] (offset / (H, W), zero without
     a goal). The goal cell is projected onto the window border when it lies outside.
-    Channel 5 is computed from the obstacle channel and the goal offset (`window_goal_distance`).
+    Channel 5 is computed from the obstacle channel and the goal offset (`window_goal_distance`);
+    channel 6 marks the window cells the robot itself has stood on.
     backend: "torch", "numba" (CPU kernel, same values) or "auto" (numba on the CPU).
     """
     if backend == "numba" or (backend == "auto" and known.device.type == "cpu"):
-        return _local_observation_numba(known, dyn_pos, robot_pos, goals, radius)
+        return _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited)
     B, H, W = known.shape
     N = robot_pos.shape[1]
     side = 2 * radius + 1
@@ -52,7 +55,11 @@ def local_observation(
         (goals - robot_pos).view(B * N, 2),
         has_goal.view(B * N),
     )
-    window = torch.cat((window, field.view(B, N, 1, side, side)), 2)
+    if visited is None:
+        mine = torch.zeros(B, N, side * side, device=known.device)
+    else:
+        mine = (visited.gather(2, idx.view(B, N, -1)) & inside.view(B, N, -1)).float()
+    window = torch.cat((window, field.view(B, N, 1, side, side), mine.view(B, N, 1, side, side)), 2)
     scale = torch.tensor([H, W], device=known.device, dtype=torch.float32)
     goal_vec = ((goals - robot_pos).float() / scale).clamp(-1, 1) * has_goal.unsqueeze(-1)
     return window, goal_vec
@@ -104,8 +111,10 @@ def window_goal_distance(
     return torch.where((d < big) & (centre < big), out, 1.0)
 
 
-def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius):
+def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited):
     B, N = robot_pos.shape[:2]
+    if visited is None:
+        visited = torch.zeros(B, N, 1, dtype=torch.bool)  # no cell: the kernel reads none
     side = 2 * radius + 1
     window = torch.empty(B, N, len(CHANNELS), side, side, dtype=torch.float32)
     goal_vec = torch.empty(B, N, 2, dtype=torch.float32)
@@ -115,6 +124,7 @@ def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius):
         robot_pos.contiguous().numpy(),
         goals.contiguous().numpy(),
         radius,
+        visited.contiguous().numpy(),
         window.numpy(),
         goal_vec.numpy(),
     )

@@ -41,8 +41,9 @@ class PolicyConfig:
     offset and the action mask; `gru`: a GRU cell of width `hidden` after it (recurrent memory,
     off by default for speed); `obs_radius`: R_obs of the window the network was built for;
     `goal_distance`: read the window's goal-distance channel (CHANNELS[5]) and, beside the goal
-    offset, which of the 4 moves is strictly closer to the goal by it (False: the first 5
-    channels only, as checkpoints made before that channel existed).
+    offset, which of the 4 moves is strictly closer to the goal by it; `visited`: read the
+    robot's own-trail channel (CHANNELS[6]). Checkpoints made before a channel existed load with
+    it off.
     """
 
     name: str = "epom"
@@ -51,10 +52,16 @@ class PolicyConfig:
     gru: bool = False
     obs_radius: int = 3
     goal_distance: bool = True
+    visited: bool = True
+
+    @property
+    def channel_index(self) -> list[int]:
+        """The indices into CHANNELS the network reads."""
+        return [0, 1, 2, 3, 4] + [5] * self.goal_distance + [6] * self.visited
 
     @property
     def channels(self) -> int:
-        return len(CHANNELS) if self.goal_distance else len(CHANNELS) - 1
+        return len(self.channel_index)
 
     @property
     def side(self) -> int:
@@ -107,6 +114,7 @@ class EpomTrunk(nn.Module):
         extra = 4 + N_ACTIONS + (4 if cfg.goal_distance else 0)
         self.fc = nn.Sequential(nn.Linear(cin * side * side + extra, cfg.hidden), nn.ReLU())
         self.gru = nn.GRUCell(cfg.hidden, cfg.hidden) if cfg.gru else None
+        self.channel_index = cfg.channel_index
 
     def forward(
         self,
@@ -116,14 +124,14 @@ class EpomTrunk(nn.Module):
         h: torch.Tensor | None = None,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         lead = obs.shape[:-3]
-        obs = obs.reshape(-1, *obs.shape[-3:])[:, : self.cfg.channels]  # [M, C, S, S]
+        obs = obs.reshape(-1, *obs.shape[-3:])  # [M, 7, S, S]
         feats = [
-            self.conv(obs),  # [M, F]
+            self.conv(obs[:, self.channel_index]),  # [M, F]
             goal_features(goal_vec.reshape(-1, 2)),
             mask.reshape(-1, N_ACTIONS).float(),
         ]
         if self.cfg.goal_distance:
-            feats.append(closer_moves(obs[:, -1]))
+            feats.append(closer_moves(obs[:, CHANNELS.index("goal_distance")]))
         x = torch.cat(feats, 1)
         x = self.fc(x)  # [M, hidden]
         if self.gru is None:
@@ -217,7 +225,7 @@ def default_checkpoint() -> Path:
 def policy_config_from_dict(d: dict) -> PolicyConfig:
     """The PolicyConfig a checkpoint was saved with (one saved before `goal_distance` existed
     did not read that channel)."""
-    d = {"goal_distance": False, **d}
+    d = {"goal_distance": False, "visited": False, **d}
     return PolicyConfig(**{k: v for k, v in d.items() if k in PolicyConfig.__dataclass_fields__})
 
 

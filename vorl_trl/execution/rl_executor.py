@@ -1,8 +1,8 @@
 """`executor=rl`: the trained reactive policy, deterministic (argmax of the masked logits).
 
 The executor reads only what a robot senses: its local window of the shared map around itself
-(`local_observation`), its goal offset and its action mask S_{i,t}; never the global map nor
-teammates beyond the window (SPEC section 4).
+(`local_observation`), its goal offset, its action mask S_{i,t} and the cells it has itself
+stood on; never the global map nor teammates beyond the window (SPEC section 4).
 """
 
 from __future__ import annotations
@@ -46,7 +46,8 @@ class RlExecutor(Executor):
     def observation(self, world: World) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """window [B, N, 5, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
         window, goal_vec = local_observation(
-            world.known, world.dyn_pos, world.robot_pos, world.goals, self.net.cfg.obs_radius
+            world.known, world.dyn_pos, world.robot_pos, world.goals, self.net.cfg.obs_radius,
+            world.visited,
         )
         return window, goal_vec, world.action_mask()
 

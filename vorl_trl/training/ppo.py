@@ -24,7 +24,15 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from vorl_trl.env.world import World
-from vorl_trl.execution.policy import GOAL_VEC, MASK, OBS, RNN, EpomPolicy, make_actor_critic
+from vorl_trl.execution.policy import (
+    GOAL_VEC,
+    MASK,
+    OBS,
+    RNN,
+    EpomPolicy,
+    make_actor_critic,
+    policy_config_from_dict,
+)
 from vorl_trl.execution.rl_executor import RlExecutor
 from vorl_trl.training.config import TrainConfig
 from vorl_trl.training.envs import EPISODE_REWARD, make_goal_provider, make_train_env
@@ -73,6 +81,37 @@ def save_checkpoint(
 
 def load_checkpoint(path: str | Path) -> dict:
     return torch.load(Path(path), map_location="cpu", weights_only=True)
+
+
+def grow_input_channels(ckpt: dict, net: EpomPolicy, params: list[torch.Tensor]) -> dict:
+    """A checkpoint whose network read fewer window channels than `net` (one saved before a
+    channel existed) adapted to `net`: the first convolution's weights for the new channels,
+    and their Adam moments, start at zero, so the resumed policy acts exactly as the saved one
+    until PPO learns to use them. `params`: the optimizer's parameter list. Returns a copy."""
+    old = policy_config_from_dict(ckpt["policy_config"]).channel_index
+    new = net.cfg.channel_index
+    key = "trunk.conv.0.weight"
+    if old == new:
+        return ckpt
+    if any(c not in new for c in old):
+        raise ValueError(f"cannot resume: the checkpoint reads channels {old}, the net {new}")
+    cols = [new.index(c) for c in old]
+
+    def grow(t: torch.Tensor) -> torch.Tensor:
+        out = torch.zeros(t.shape[0], len(new), *t.shape[2:], dtype=t.dtype)
+        out[:, cols] = t
+        return out
+
+    policy = dict(ckpt["policy"])
+    policy[key] = grow(policy[key])
+    optimizer = {**ckpt["optimizer"], "state": dict(ckpt["optimizer"]["state"])}
+    slot = next(i for i, q in enumerate(params) if q is net.trunk.conv[0].weight)
+    if slot in optimizer["state"]:
+        state = dict(optimizer["state"][slot])
+        for name in ("exp_avg", "exp_avg_sq"):
+            state[name] = grow(state[name])
+        optimizer["state"][slot] = state
+    return {**ckpt, "policy": policy, "optimizer": optimizer}
 
 
 # ---------------------------------------------------------------------- evaluation
@@ -167,7 +206,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
 
     frames, iteration, history = 0, 0, []
     if cfg.resume:
-        ckpt = load_checkpoint(cfg.resume)
+        ckpt = grow_input_channels(load_checkpoint(cfg.resume), net, optim.param_groups[0]["params"])
         net.load_state_dict(ckpt["policy"])
         optim.load_state_dict(ckpt["optimizer"])
         frames, iteration = int(ckpt["frames"]), int(ckpt["iteration"])
