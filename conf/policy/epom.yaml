@@ -9,3 +9,4 @@ hidden: 128
 gru: false
 obs_radius: 3
 goal_distance: true   # the window's goal-distance channel (README: reactive policy)
+visited: true         # the robot's own-trail channel

@@ -86,3 +86,16 @@ def test_train_cli__bad_input_fails_with_one_line(
         cli.main()
     err = capsys.readouterr().err
     assert exc.value.code == 2 and expected in err and err.count("\n") == 1, err
+
+
+def test_bench_train__reports_collection_and_update_throughput(capsys):
+    from vorl_trl.cli.bench import main
+
+    main(["--mode", "train", "--iterations", "2", "--set", "env.size=12", "--set", "env.robots=2",
+          "--set", "env.dynamic_obstacles=1", "--set", "collector.frames_per_batch=256",
+          "--set", "collector.num_envs=2"])  # fmt: skip
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["mode"] == "train" and out["iterations_timed"] == 1
+    assert out["frames_per_iteration"] == 256
+    total = 1 / (1 / out["collect_frames_per_s"] + 1 / out["update_frames_per_s"])
+    assert out["agent_frames_per_s"] == pytest.approx(total, rel=0.05)

@@ -1,6 +1,9 @@
-"""`vorl-bench`: environment throughput with random feasible actions (`--mode env`), or the cost
+"""`vorl-bench`: environment throughput with random feasible actions (`--mode env`), the cost
 of one reassignment round and one planner step (`--mode allocation`, default 80x80, 16 robots,
-B = 100, split between BFS and the rest).
+B = 100, split between BFS and the rest), or PPO training throughput on conf/train.yaml's
+distribution, collection and update together and apart (`--mode train`: runs `vorl-train` for
+`--iterations` batches in a temporary directory; `--set KEY=VALUE` passes overrides, e.g.
+`--set threads=2`; the first iteration, which compiles, is left out of the means).
 
 The last line printed is one JSON object (see `--help`)."""
 
@@ -11,7 +14,11 @@ import json
 import os
 import platform
 import resource
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 
@@ -210,9 +217,51 @@ def bench_allocation(size: int, robots: int, dynamic: int, batch: int, allocator
     }
 
 
+def bench_train(iterations: int, overrides: list[str]) -> dict:
+    """Mean frames/s of `vorl-train` over iterations 2..`iterations` (agent-frames)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        args = [f"hydra.run.dir={tmp}", "eval.every_frames=0", "logger.tensorboard=false",
+                "logger.progress_bar=false", "logger.checkpoint_every_frames=1_000_000_000",
+                "eval.num_envs=1", "eval.max_steps=1", *overrides]  # fmt: skip
+        fpb = 65_536
+        for o in overrides:
+            if o.startswith("collector.frames_per_batch="):
+                fpb = int(o.split("=", 1)[1].replace("_", ""))
+        args.append(f"collector.total_frames={iterations * fpb}")
+        script = Path(__file__).with_name("train.py")
+        done = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+        if done.returncode:
+            raise SystemExit(f"vorl-bench: vorl-train failed: {done.stderr.strip().splitlines()[-1]}")
+        metrics = json.loads(Path(tmp, "metrics.json").read_text())
+    rows = metrics["history"][1:] or metrics["history"]
+
+    def mean(key: str) -> float:
+        return round(sum(r[key] for r in rows) / len(rows), 3)
+
+    collect_s, update_s = mean("time/collect_s"), mean("time/update_s")
+    frames = fpb  # every iteration collects exactly one batch
+    return {
+        "mode": "train",
+        "overrides": overrides,
+        "iterations_timed": len(rows),
+        "frames_per_iteration": frames,
+        "agent_frames_per_s": round(frames / (collect_s + update_s), 1),
+        "collect_frames_per_s": round(frames / collect_s, 1),
+        "update_frames_per_s": round(frames / update_s, 1),
+        "collect_s": collect_s,
+        "update_s": update_s,
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "cpus": os.cpu_count(),
+        "load_1min": round(os.getloadavg()[0], 2),
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="vorl-bench", description=__doc__)
-    p.add_argument("--mode", choices=("env", "allocation"), default="env")
+    p.add_argument("--mode", choices=("env", "allocation", "train"), default="env")
+    p.add_argument("--iterations", type=int, default=6, help="train mode: PPO iterations")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="train mode: a vorl-train override (repeatable)")
     p.add_argument("--size", type=int, default=None, help="40 (env), 80 (allocation)")
     p.add_argument("--robots", type=int, default=None, help="4 (env), 16 (allocation)")
     p.add_argument("--dynamic", type=int, default=None, help="8 (env), 16 (allocation)")
@@ -226,6 +275,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--pogema-python", default=None, metavar="PYTHON",
                    help="also time POGEMA (same size and agents, one world) with this interpreter")
     a = p.parse_args(argv)
+    if a.mode == "train":
+        print(json.dumps(bench_train(a.iterations, a.set)))
+        return
     defaults = {"env": (40, 4, 8, 1024), "allocation": (80, 16, 16, 100)}[a.mode]
     for key, value in zip(("size", "robots", "dynamic", "batch"), defaults, strict=True):
         if getattr(a, key) is None:
