@@ -8,3 +8,5 @@ robots: 64
 dynamic_obstacles: 32
 p_occ: 0.15
 p_occ_max: 0.45
+reward:
+  no_move: -0.01   # training only: a step without moving costs 1/5 of a cell of progress

@@ -94,6 +94,9 @@ def test_env__goal_distance_channel_outside_leaves_by_the_best_border_cell():
     wide = [".....", ".###.", ".....", ".....", "....."]
     assert closer_moves(_field(wide, (-10, 0)).unsqueeze(0)).tolist() == [[0.0, 1.0, 1.0, 1.0]]
     assert (_field(wide, (-10, 0), goal=False) == 1.0).all()  # no goal: no information
+    # a goal in view but walled off from the robot inside the window: leave by the border too
+    walled = ["G#...", "##...", ".....", ".....", "....."]
+    assert closer_moves(_field(walled, (-2, -2)).unsqueeze(0)).tolist() == [[1.0, 0.0, 1.0, 0.0]]
 
 
 def test_env__visited_channel_is_the_robots_own_trail():

@@ -369,19 +369,40 @@ def _observation_kernel(
 
 @numba.njit(cache=True, nogil=True)
 def _window_field(win, S, gr, gc, has_goal, dist):  # pragma: no cover
-    """Channel 5 of one robot's window win [6, S, S] (observation.window_goal_distance):
-    gr, gc the goal offset in cells; dist [S, S] int64 scratch. Bellman-Ford sweeps until no
-    cell improves (unit steps; sources: the goal cell, or the border when it is outside)."""
+    """Channel 5 of one robot's window win [6+, S, S] (observation.window_goal_distance):
+    gr, gc the goal offset in cells; dist [S, S] int64 scratch. Sources: the goal cell when it
+    is in the window; the border (at their Manhattan distance to the goal) when it is not or
+    when the centre cannot reach it inside the window."""
     R = S // 2
     big = 1 << 20
     inside = abs(gr) <= R and abs(gc) <= R
+    for stage in range(2):
+        if stage == 0 and not inside:
+            continue
+        for r in range(S):
+            for c in range(S):
+                h = abs(gr - (r - R)) + abs(gc - (c - R))
+                passable = win[0, r, c] <= 0.5 or h == 0
+                on_edge = r == 0 or r == S - 1 or c == 0 or c == S - 1
+                source = h == 0 if stage == 0 else (on_edge and passable)
+                dist[r, c] = h if (has_goal and source) else big
+        _relax_window(win, S, gr, gc, dist)
+        if dist[R, R] < big:
+            break
+    centre = dist[R, R]
     for r in range(S):
         for c in range(S):
-            h = abs(gr - (r - R)) + abs(gc - (c - R))
-            passable = win[0, r, c] <= 0.5 or h == 0
-            on_edge = r == 0 or r == S - 1 or c == 0 or c == S - 1
-            source = h == 0 if inside else (on_edge and passable)
-            dist[r, c] = h if (has_goal and source) else big
+            if dist[r, c] < big and centre < big:
+                v = np.float32(dist[r, c] - centre) / np.float32(2 * S) + np.float32(0.5)
+                win[5, r, c] = min(max(v, np.float32(0.0)), np.float32(1.0))
+            else:
+                win[5, r, c] = 1.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _relax_window(win, S, gr, gc, dist):  # pragma: no cover
+    """Bellman-Ford sweeps of unit steps over the window's passable cells until none improves."""
+    R = S // 2
     changed = True
     while changed:
         changed = False
@@ -398,14 +419,6 @@ def _window_field(win, S, gr, gc, has_goal, dist):  # pragma: no cover
                 if best < dist[r, c]:
                     dist[r, c] = best
                     changed = True
-    centre = dist[R, R]
-    for r in range(S):
-        for c in range(S):
-            if dist[r, c] < big and centre < big:
-                v = np.float32(dist[r, c] - centre) / np.float32(2 * S) + np.float32(0.5)
-                win[5, r, c] = min(max(v, np.float32(0.0)), np.float32(1.0))
-            else:
-                win[5, r, c] = 1.0
 
 
 def _action_mask_kernel(known, robot_pos, out_mask):

@@ -73,9 +73,10 @@ def window_goal_distance(
     obstacle [M, S, S] bool (the window's obstacle channel), offset [M, 2] long (goal - robot,
     in cells), has_goal [M] bool -> [M, S, S] float32. d(c) is the shortest 4-connected path
     inside the window over cells that are not obstacles (unknown cells and robots count as
-    free, the goal cell always does) to the goal cell when it lies in the window; when it lies
-    outside, to any border cell b plus the Manhattan distance from b to the goal (beyond the
-    window, free space is assumed, as D* Lite does for unknown space). The channel is (d(c) - d(centre)) / (2S) + 1/2 clamped to
+    free, the goal cell always does) to the goal cell when it lies in the window and the robot
+    can reach it there; otherwise (outside, or cut off inside the window) to any border cell b
+    plus the Manhattan distance from b to the goal (beyond the window, free space is assumed,
+    as D* Lite does for unknown space). The channel is (d(c) - d(centre)) / (2S) + 1/2 clamped to
     [0, 1]: 1/2 at the robot, below it for cells closer to the goal, 1 where no path or no
     goal. It hands the network the detour around a wall in view, which a small CNN trained by
     PPO otherwise learns slowly; it adds nothing beyond the window and the goal offset.
@@ -83,7 +84,6 @@ def window_goal_distance(
     M, S, _ = obstacle.shape
     R = S // 2
     dev = obstacle.device
-    big = 1 << 20
     rel = torch.arange(S, device=dev) - R  # [S] cell offsets in the window
     dr = offset[:, 0].view(M, 1, 1) - rel.view(1, S, 1)
     dc = offset[:, 1].view(M, 1, 1) - rel.view(1, 1, S)
@@ -91,24 +91,38 @@ def window_goal_distance(
     border = torch.zeros(S, S, dtype=torch.bool, device=dev)
     border[0], border[-1], border[:, 0], border[:, -1] = True, True, True, True
     goal = h == 0
-    inside = goal.flatten(1).any(1).view(M, 1, 1)
     passable = ~obstacle | goal
-    source = torch.where(inside, goal, border & passable) & has_goal.view(M, 1, 1)
-    init = torch.where(source, h, big)
-    d = init
-    pad = torch.full((M, S + 2, S + 2), big, dtype=d.dtype, device=dev)
+    has = has_goal.view(M, 1, 1)
+    d = _relax(torch.where(goal & has, h, _BIG), passable)  # in-window paths to the goal
+    # Goal outside the window, or cut off from the robot inside it: leave by the border.
+    exits = d[:, R, R] >= _BIG
+    if bool(exits.any()):
+        out = _relax(torch.where(border & passable & has, h, _BIG), passable)
+        d = torch.where(exits.view(M, 1, 1), out, d)
+    centre = d[:, R, R].view(M, 1, 1)
+    out = ((d - centre).float() / (2 * S) + 0.5).clamp(0.0, 1.0)
+    return torch.where((d < _BIG) & (centre < _BIG), out, 1.0)
+
+
+_BIG = 1 << 20  # "no path" in window_goal_distance
+
+
+def _relax(init: torch.Tensor, passable: torch.Tensor) -> torch.Tensor:
+    """Shortest unit-step paths over `passable` [M, S, S] from sources with initial distances
+    `init` [M, S, S] long (_BIG elsewhere), 4-connected, inside the window."""
+    M, S, _ = init.shape
+    d = torch.where(passable, init, _BIG)
+    pad = torch.full((M, S + 2, S + 2), _BIG, dtype=d.dtype, device=d.device)
     for _ in range(S * S):  # a path inside the window has fewer than S^2 cells
         pad[:, 1:-1, 1:-1] = d
         up, down = pad[:, :-2, 1:-1], pad[:, 2:, 1:-1]
         left, right = pad[:, 1:-1, :-2], pad[:, 1:-1, 2:]
         near = torch.minimum(torch.minimum(up, down), torch.minimum(left, right)) + 1
-        new = torch.where(passable, torch.minimum(init, near.clamp(max=big)), big)
+        new = torch.where(passable, torch.minimum(d, near.clamp(max=_BIG)), _BIG)
         if torch.equal(new, d):
             break
         d = new
-    centre = d[:, R, R].view(M, 1, 1)
-    out = ((d - centre).float() / (2 * S) + 0.5).clamp(0.0, 1.0)
-    return torch.where((d < big) & (centre < big), out, 1.0)
+    return d
 
 
 def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited):
