@@ -8,5 +8,6 @@ robots: 64
 dynamic_obstacles: 32
 p_occ: 0.15
 p_occ_max: 0.45
+obs_radius: 5      # EPOM's 11x11 window of the shared map (R_s stays 3; README: reactive policy)
 reward:
   no_move: -0.01   # training only: a step without moving costs 1/5 of a cell of progress

@@ -121,7 +121,10 @@ def test_policy__closer_moves_read_the_goal_distance_channel():
 
 @pytest.mark.skipif(not default_checkpoint().is_file(), reason="no shipped checkpoint yet")
 def test_rl_executor__default_is_the_shipped_checkpoint():
+    import json
+
     executor = RlExecutor()
-    assert executor.net.cfg.obs_radius == 3
+    shipped = json.loads(default_checkpoint().with_suffix(".json").read_text())
+    assert executor.net.cfg.obs_radius == shipped["config"]["policy"]["obs_radius"]
     world = World(EnvConfig(size=12, robots=2, dynamic_obstacles=2), 1, seed=0)
     assert executor.act(world).actions.shape == (1, 2)
