@@ -18,7 +18,7 @@ class ExplorationEnv(EnvBase):
 
     Inputs: ("agents", "action") [B, N] in 0..4, and optionally ("agents", "fidelity") [B, N]
     (the executor's p_{i,t}), which is passed to the goal provider. Outputs per robot:
-    "observation" [B, N, 5, S, S] (channels of `CHANNELS`), "goal_vec" [B, N, 2], "action_mask"
+    "observation" [B, N, 7, S, S] (channels of `CHANNELS`), "goal_vec" [B, N, 2], "action_mask"
     [B, N, 5], "goal" [B, N, 2] (-1 for none), "reached" [B, N, 1], "reward" [B, N, 1]; shared
     "done"/"terminated" (explored) /"truncated" (T_max) [B, 1] at the root.
     """

@@ -44,7 +44,7 @@ class RlExecutor(Executor):
         self.h: torch.Tensor | None = None  # [B, N, hidden] GRU state, when the net has one
 
     def observation(self, world: World) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """window [B, N, 5, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
+        """window [B, N, 7, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
         window, goal_vec = local_observation(
             world.known, world.dyn_pos, world.robot_pos, world.goals, self.net.cfg.obs_radius,
             world.visited,
