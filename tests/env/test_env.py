@@ -19,7 +19,10 @@ def test_env__keys_and_shapes():
     env = make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2)
     td = env.rollout(5)
     assert td.batch_size == (2, 5)
-    assert td["agents", "observation"].shape == (2, 5, 3, 7, 7, 7)
+    assert td["agents", "observation"].shape == (2, 5, 3, 5, 7, 7)  # the SPEC's 5 channels
+    extra = make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2, obs_extras=True)
+    assert extra.reset()["agents", "observation"].shape == (2, 3, 7, 7, 7)
+    check_env_specs(extra)
     assert td["next", "agents", "reward"].shape == (2, 5, 3, 1)
     assert td["next", "done"].shape == (2, 5, 1)
     assert td["agents", "action_mask"][..., 0].all()
@@ -46,7 +49,7 @@ def test_env__observation_matches_world():
     td = env.reset()
     w = env.world
     window, goal_vec = local_observation(
-        w.known, w.dyn_pos, w.robot_pos, w.goals, 3, w.visited, backend="torch"
+        w.known, w.dyn_pos, w.robot_pos, w.goals, 3, w.visited, backend="torch", extras=False
     )
     assert torch.equal(td["agents", "observation"], window)
     assert torch.equal(td["agents", "goal_vec"], goal_vec)
@@ -121,11 +124,12 @@ def test_env__goal_distance_channel_numba_equals_torch():
         w.goals = torch.randint(-1, 16, (8, 6, 2), generator=gen)
         w.goals[..., 1] = torch.where(w.goals[..., 0] < 0, -1, w.goals[..., 1].clamp(min=0))
         for r in (1, 3, 5):
-            for trail in (None, w.visited):
+            for trail, extras in ((None, True), (w.visited, True), (w.visited, False)):
                 args = (w.known, w.dyn_pos, w.robot_pos, w.goals, r, trail)
-                ref = local_observation(*args, backend="torch")
-                fast = local_observation(*args, backend="numba")
+                ref = local_observation(*args, backend="torch", extras=extras)
+                fast = local_observation(*args, backend="numba", extras=extras)
                 assert torch.equal(ref[0], fast[0]) and torch.equal(ref[1], fast[1])
+                assert ref[0].shape[2] == (7 if extras else 5)
         w.step(torch.randint(0, 5, (8, 6), generator=gen))
 
 

@@ -69,7 +69,7 @@ def test_policy__config_rejects_too_many_convolutions():
 
 
 def test_rl_executor__observation_matches_env():
-    env = make_env(size=16, robots=4, dynamic_obstacles=3, batch_size=3, seed=2)
+    env = make_env(size=16, robots=4, dynamic_obstacles=3, batch_size=3, seed=2, obs_extras=True)
     td = env.reset()
     executor = RlExecutor(net=EpomPolicy(PolicyConfig()))
     for _ in range(6):

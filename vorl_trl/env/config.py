@@ -48,6 +48,9 @@ class EnvConfig:
     turn_prob: float = 0.1
     sense_radius: int = 3  # R_s, Chebyshev
     obs_radius: int | None = None  # R_obs of the local observation, defaults to R_s
+    # add the goal_distance and visited channels (CHANNELS[5:]) to the env's observation; the
+    # training env turns them on for a policy that reads them
+    obs_extras: bool = False
     max_steps: int | None = None  # T_max, defaults to the SPEC's rule
     reassign_every: int = 10  # Delta_as of the goal provider
     reward: RewardConfig = field(default_factory=RewardConfig)

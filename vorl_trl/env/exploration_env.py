@@ -18,7 +18,7 @@ class ExplorationEnv(EnvBase):
 
     Inputs: ("agents", "action") [B, N] in 0..4, and optionally ("agents", "fidelity") [B, N]
     (the executor's p_{i,t}), which is passed to the goal provider. Outputs per robot:
-    "observation" [B, N, 7, S, S] (channels of `CHANNELS`), "goal_vec" [B, N, 2], "action_mask"
+    "observation" [B, N, 5, S, S] (channels of `CHANNELS`; 7 with `env.obs_extras`), "goal_vec" [B, N, 2], "action_mask"
     [B, N, 5], "goal" [B, N, 2] (-1 for none), "reached" [B, N, 1], "reward" [B, N, 1]; shared
     "done"/"terminated" (explored) /"truncated" (T_max) [B, 1] at the root.
     """
@@ -44,12 +44,17 @@ class ExplorationEnv(EnvBase):
         self.goal_provider = goal_provider or NearestFrontierGoals(cfg.reassign_every)
         self._make_specs()
 
+    @property
+    def channels(self) -> int:
+        """Channels of the observation: CHANNELS, less the two extras unless env.obs_extras."""
+        return len(CHANNELS) if self.cfg.obs_extras else len(CHANNELS) - 2
+
     def _make_specs(self) -> None:
         B, N = self.world.B, self.world.N
         side = 2 * self.cfg.R_obs + 1
         agents = Composite(
             observation=Bounded(
-                0.0, 1.0, shape=(B, N, len(CHANNELS), side, side), dtype=torch.float32
+                0.0, 1.0, shape=(B, N, self.channels, side, side), dtype=torch.float32
             ),
             goal_vec=Bounded(-1.0, 1.0, shape=(B, N, 2), dtype=torch.float32),
             action_mask=Binary(n=5, shape=(B, N, 5), dtype=torch.bool),
@@ -73,7 +78,8 @@ class ExplorationEnv(EnvBase):
     def _observe(self, reached: torch.Tensor) -> TensorDict:
         w = self.world
         window, goal_vec = local_observation(
-            w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs, w.visited
+            w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs, w.visited,
+            extras=self.cfg.obs_extras,
         )
         agents = TensorDict(
             {

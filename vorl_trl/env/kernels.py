@@ -311,8 +311,9 @@ def _step_kernel(
 def _observation_kernel(
     known, dyn_pos, robot_pos, goals, radius, visited, out_window, out_goal_vec
 ):
-    """Same as observation.local_observation: out_window [B, N, 7, S, S] float32 (zeroed
-    here), out_goal_vec [B, N, 2] float32; visited [B, N, H*W] bool, or [B, N, 1] for none."""
+    """Same as observation.local_observation: out_window [B, N, 7, S, S] float32 (or
+    [B, N, 5, S, S]: no extra channels), out_goal_vec [B, N, 2] float32; visited [B, N, H*W]
+    bool, or [B, N, 1] for none."""
     B, H, W = known.shape
     N = robot_pos.shape[1]
     D = dyn_pos.shape[1]
@@ -325,6 +326,7 @@ def _observation_kernel(
         for i in range(N):
             occ[robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] |= 2
         has_trail = visited.shape[2] == H * W
+        extras = out_window.shape[2] > 5
         for i in range(N):
             r0 = robot_pos[b, i, 0]
             c0 = robot_pos[b, i, 1]
@@ -339,10 +341,12 @@ def _observation_kernel(
                         out_window[b, i, 1, dr, dc] = 1.0 if (o & 1) else 0.0
                         out_window[b, i, 2, dr, dc] = 1.0 if (o & 2) else 0.0
                         out_window[b, i, 3, dr, dc] = 1.0 if k == 0 else 0.0
-                        mine = has_trail and visited[b, i, r * W + c]
-                        out_window[b, i, 6, dr, dc] = 1.0 if mine else 0.0
+                        if extras:
+                            mine = has_trail and visited[b, i, r * W + c]
+                            out_window[b, i, 6, dr, dc] = 1.0 if mine else 0.0
                     else:
-                        out_window[b, i, 6, dr, dc] = 0.0
+                        if extras:
+                            out_window[b, i, 6, dr, dc] = 0.0
                         out_window[b, i, 0, dr, dc] = 1.0
                         out_window[b, i, 1, dr, dc] = 0.0
                         out_window[b, i, 2, dr, dc] = 0.0
@@ -364,7 +368,8 @@ def _observation_kernel(
             else:
                 out_goal_vec[b, i, 0] = 0.0
                 out_goal_vec[b, i, 1] = 0.0
-            _window_field(out_window[b, i], S, gr - r0, gc - c0, gr >= 0, scratch)
+            if extras:
+                _window_field(out_window[b, i], S, gr - r0, gc - c0, gr >= 0, scratch)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -19,12 +19,14 @@ def local_observation(
     radius: int,
     visited: torch.Tensor | None = None,
     backend: str = "auto",
+    extras: bool = True,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Channels of CHANNELS over a (2r+1)^2 window, and the goal offset.
 
     known [B, H, W] int8; dyn_pos [B, D, 2]; robot_pos, goals [B, N, 2] (goal -1 = none).
     visited [B, N, H*W] bool: the cells each robot has stood on this episode (its own memory,
-    `World.visited`; None: none). Returns window [B, N, 7, 2r+1, 2r+1] float32 (cells off the grid are obstacles, neither
+    `World.visited`; None: none). Returns window [B, N, 7, 2r+1, 2r+1] float32 ([B, N, 5, ...],
+    the SPEC's channels alone, with `extras=False`) (cells off the grid are obstacles, neither
     unknown nor holding anyone) and goal_vec [B, N, 2] in [-1, 1] (offset / (H, W), zero without
     a goal). The goal cell is projected onto the window border when it lies outside.
     Channel 5 is computed from the obstacle channel and the goal offset (`window_goal_distance`);
@@ -32,7 +34,7 @@ def local_observation(
     backend: "torch", "numba" (CPU kernel, same values) or "auto" (numba on the CPU).
     """
     if backend == "numba" or (backend == "auto" and known.device.type == "cpu"):
-        return _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited)
+        return _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, extras)
     B, H, W = known.shape
     N = robot_pos.shape[1]
     side = 2 * radius + 1
@@ -50,6 +52,10 @@ def local_observation(
         (obstacle.view(B, N, -1), dynamic.view(B, N, -1), robots, unknown.view(B, N, -1), goal),
         dim=2,
     ).view(B, N, 5, side, side).float()
+    scale = torch.tensor([H, W], device=known.device, dtype=torch.float32)
+    goal_vec = ((goals - robot_pos).float() / scale).clamp(-1, 1) * has_goal.unsqueeze(-1)
+    if not extras:
+        return window, goal_vec
     field = window_goal_distance(
         window[:, :, 0].reshape(B * N, side, side) > 0.5,
         (goals - robot_pos).view(B * N, 2),
@@ -60,8 +66,6 @@ def local_observation(
     else:
         mine = (visited.gather(2, idx.view(B, N, -1)) & inside.view(B, N, -1)).float()
     window = torch.cat((window, field.view(B, N, 1, side, side), mine.view(B, N, 1, side, side)), 2)
-    scale = torch.tensor([H, W], device=known.device, dtype=torch.float32)
-    goal_vec = ((goals - robot_pos).float() / scale).clamp(-1, 1) * has_goal.unsqueeze(-1)
     return window, goal_vec
 
 
@@ -125,12 +129,13 @@ def _relax(init: torch.Tensor, passable: torch.Tensor) -> torch.Tensor:
     return d
 
 
-def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited):
+def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, extras):
     B, N = robot_pos.shape[:2]
     if visited is None:
         visited = torch.zeros(B, N, 1, dtype=torch.bool)  # no cell: the kernel reads none
     side = 2 * radius + 1
-    window = torch.empty(B, N, len(CHANNELS), side, side, dtype=torch.float32)
+    channels = len(CHANNELS) if extras else len(CHANNELS) - 2
+    window = torch.empty(B, N, channels, side, side, dtype=torch.float32)
     goal_vec = torch.empty(B, N, 2, dtype=torch.float32)
     observation_kernel(
         known.contiguous().numpy(),
