@@ -9,7 +9,7 @@ from torchrl.envs import EnvBase
 
 from vorl_trl.env.config import EnvConfig, RewardConfig, resolve_device
 from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
-from vorl_trl.env.observation import CHANNELS, local_observation
+from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS, local_observation
 from vorl_trl.env.world import World
 
 
@@ -47,7 +47,7 @@ class ExplorationEnv(EnvBase):
     @property
     def channels(self) -> int:
         """Channels of the observation: CHANNELS, less the two extras unless env.obs_extras."""
-        return len(CHANNELS) if self.cfg.obs_extras else len(CHANNELS) - 2
+        return len(CHANNELS) if self.cfg.obs_extras else SPEC_CHANNELS
 
     def _make_specs(self) -> None:
         B, N = self.world.B, self.world.N

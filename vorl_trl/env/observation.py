@@ -9,6 +9,7 @@ from vorl_trl.env.dynamics import OCCUPIED, UNKNOWN, flat_index, member, window_
 from vorl_trl.env.kernels import observation_kernel
 
 CHANNELS = ("obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited")
+SPEC_CHANNELS = 5  # CHANNELS[:5] are the SPEC's; the last two are the opt-in extras
 
 
 def local_observation(
@@ -134,7 +135,7 @@ def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, 
     if visited is None:
         visited = torch.zeros(B, N, 1, dtype=torch.bool)  # no cell: the kernel reads none
     side = 2 * radius + 1
-    channels = len(CHANNELS) if extras else len(CHANNELS) - 2
+    channels = len(CHANNELS) if extras else SPEC_CHANNELS
     window = torch.empty(B, N, channels, side, side, dtype=torch.float32)
     goal_vec = torch.empty(B, N, 2, dtype=torch.float32)
     observation_kernel(

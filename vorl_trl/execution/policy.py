@@ -18,7 +18,7 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
-from vorl_trl.env.observation import CHANNELS
+from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS
 
 N_ACTIONS = 5
 OBS = ("agents", "observation")
@@ -62,6 +62,11 @@ class PolicyConfig:
     @property
     def channels(self) -> int:
         return len(self.channel_index)
+
+    @property
+    def reads_extras(self) -> bool:
+        """The network reads a channel beyond the SPEC's five (env.obs_extras needed)."""
+        return self.channels > SPEC_CHANNELS
 
     @property
     def side(self) -> int:
@@ -124,7 +129,7 @@ class EpomTrunk(nn.Module):
         h: torch.Tensor | None = None,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         lead = obs.shape[:-3]
-        obs = obs.reshape(-1, *obs.shape[-3:])  # [M, 7, S, S]
+        obs = obs.reshape(-1, *obs.shape[-3:])  # [M, 5 or 7, S, S]
         feats = [
             self.conv(obs[:, self.channel_index]),  # [M, F]
             goal_features(goal_vec.reshape(-1, 2)),

@@ -47,7 +47,7 @@ class RlExecutor(Executor):
         """window [B, N, 7, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
         window, goal_vec = local_observation(
             world.known, world.dyn_pos, world.robot_pos, world.goals, self.net.cfg.obs_radius,
-            world.visited, extras=self.net.cfg.channels > 5,
+            world.visited, extras=self.net.cfg.reads_extras,
         )
         return window, goal_vec, world.action_mask()
 

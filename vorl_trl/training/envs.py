@@ -117,7 +117,7 @@ def make_train_env(
     shaping by `metric` when `progress` != 0), a per-robot episode return ("agents", "episode_reward") and, for a GRU
     policy, a zero-initialised ("agents", "rnn_h") primer. A top-level function, so that
     `functools.partial` of it can be sent to collector worker processes."""
-    if policy_cfg.channels > 5 and not env_cfg.obs_extras:  # the policy reads the extra channels
+    if policy_cfg.reads_extras and not env_cfg.obs_extras:
         env_cfg = dataclasses.replace(env_cfg, obs_extras=True)
     base = TrainExplorationEnv(
         env_cfg, num_envs, seed=seed, device=device,
