@@ -4,7 +4,8 @@ defaults:
   - epom_schema
   - _self_
 
-conv_channels: [8, 16, 16]   # 11x11 -> 9x9 -> 7x7 -> 5x5
+conv_channels: [16, 32]   # 11x11 -> 5x5 (stride 2) -> 3x3
+conv_strides: [2, 1]
 hidden: 128
 gru: false
 obs_radius: 5

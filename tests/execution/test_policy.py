@@ -68,6 +68,29 @@ def test_policy__config_rejects_too_many_convolutions():
         EpomPolicy(PolicyConfig(conv_channels=[4, 4, 4, 4]))
 
 
+def test_policy__stride_two_first_convolution_keeps_the_window_centred():
+    from vorl_trl.env import ConfigError
+
+    cfg = PolicyConfig(obs_radius=5, conv_channels=[16, 32], conv_strides=[2, 1])
+    assert cfg.feature_sides == [5, 3]
+    net = EpomPolicy(cfg)
+    conv = net.trunk.conv[0]
+    assert conv.stride == (2, 2)
+    # the centre output of the strided convolution reads exactly the robot's 3x3 neighbourhood
+    x = torch.zeros(1, 7, 11, 11, requires_grad=True)
+    conv(x)[0, :, 2, 2].sum().backward()
+    touched = x.grad[0].abs().sum(0) > 0
+    assert touched[4:7, 4:7].all() and touched.sum() == 9
+    obs = (torch.rand(3, 4, 7, 11, 11) < 0.3).float()
+    mask = torch.ones(3, 4, 5, dtype=torch.bool)
+    logits, value, _ = net(obs, torch.rand(3, 4, 2), mask)
+    assert logits.shape == (3, 4, 5) and value.shape == (3, 4, 1)
+    with pytest.raises(ConfigError, match="conv_strides"):
+        PolicyConfig(obs_radius=5, conv_channels=[16, 32], conv_strides=[2]).validate()
+    with pytest.raises(ConfigError, match="tile"):  # stride 3 leaves 2 of 11 columns unread
+        PolicyConfig(obs_radius=5, conv_channels=[16], conv_strides=[3]).validate()
+
+
 def test_rl_executor__observation_matches_env():
     env = make_env(size=16, robots=4, dynamic_obstacles=3, batch_size=3, seed=2, obs_extras=True)
     td = env.reset()

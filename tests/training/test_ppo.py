@@ -207,6 +207,32 @@ def test_train_env__gru_state_carries_over_steps_and_resets_with_the_world():
     assert done.any() and h[:, 1:][done].abs().max() == 0
 
 
+@pytest.mark.parametrize("gru", [False, True])
+def test_next_values__shifted_values_equal_the_critic_on_every_next_state(gru):
+    from torchrl.collectors import Collector
+
+    from vorl_trl.execution.policy import PolicyConfig, make_actor_critic
+    from vorl_trl.training.envs import make_train_env
+    from vorl_trl.training.ppo import next_values
+
+    pc = PolicyConfig(gru=gru)
+    env = make_train_env(
+        EnvConfig(size=10, robots=2, dynamic_obstacles=1, max_steps=6), pc, None, 0.05, 3, 0
+    )
+    actor, critic, _ = make_actor_critic(EpomPolicy(pc))
+    collector = Collector(env, actor, frames_per_batch=45, total_frames=45, trust_policy=True,
+                          auto_register_policy_transforms=False)  # fmt: skip
+    data = next(iter(collector))
+    collector.shutdown()
+    assert data["next", "done"].any()  # resets inside the rollout: the unshifted case
+    with torch.no_grad():
+        next_values(critic, data, chunk=7)
+        expected = critic(data["next"].clone())["agents", "state_value"]
+    got = data["next", "agents", "state_value"]
+    assert got.shape == expected.shape == (3, 15, 2, 1)
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
 def test_export__writes_a_loadable_slim_checkpoint_json_and_curve(first_run, tmp_path):
     from vorl_trl.training.export import export_run
 

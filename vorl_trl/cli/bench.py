@@ -22,6 +22,7 @@ from pathlib import Path
 
 import torch
 
+from vorl_trl import USER_OMP_WAIT_POLICY
 from vorl_trl.env import ConfigError, make_env
 
 
@@ -229,7 +230,12 @@ def bench_train(iterations: int, overrides: list[str]) -> dict:
                 fpb = int(o.split("=", 1)[1].replace("_", ""))
         args.append(f"collector.total_frames={iterations * fpb}")
         script = Path(__file__).with_name("train.py")
-        done = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
+        env = dict(os.environ)
+        if USER_OMP_WAIT_POLICY is None:  # the trainer's own default, not this process's
+            env.pop("OMP_WAIT_POLICY", None)
+        done = subprocess.run(
+            [sys.executable, str(script), *args], capture_output=True, text=True, env=env
+        )
         if done.returncode:
             raise SystemExit(f"vorl-bench: vorl-train failed: {done.stderr.strip().splitlines()[-1]}")
         metrics = json.loads(Path(tmp, "metrics.json").read_text())

@@ -37,6 +37,8 @@ class PolicyConfig:
     """The network of the reactive branch.
 
     `conv_channels`: 3x3 'valid' convolutions over the window (each shrinks it by 2 cells);
+    `conv_strides`: their strides (empty: all 1; a stride-2 first convolution maps the 11x11
+    window to 5x5 centred cells, the centre one seeing the robot's full 3x3 neighbourhood);
     `hidden`: width of the fully connected layer that joins the window features with the goal
     offset and the action mask; `gru`: a GRU cell of width `hidden` after it (recurrent memory,
     off by default for speed); `obs_radius`: R_obs of the window the network was built for;
@@ -48,6 +50,7 @@ class PolicyConfig:
 
     name: str = "epom"
     conv_channels: list[int] = field(default_factory=lambda: [8, 16])
+    conv_strides: list[int] = field(default_factory=list)
     hidden: int = 128
     gru: bool = False
     obs_radius: int = 3
@@ -72,14 +75,35 @@ class PolicyConfig:
     def side(self) -> int:
         return 2 * self.obs_radius + 1
 
+    @property
+    def strides(self) -> list[int]:
+        return list(self.conv_strides) or [1] * len(self.conv_channels)
+
+    @property
+    def feature_sides(self) -> list[int]:
+        """The side of the window after each convolution ('valid', 3x3)."""
+        sides, side = [], self.side
+        for stride in self.strides:
+            side = (side - 3) // stride + 1
+            sides.append(side)
+        return sides
+
     def validate(self) -> PolicyConfig:
         from vorl_trl.env.config import ConfigError
 
-        if self.side - 2 * len(self.conv_channels) < 1:
+        if len(self.strides) != len(self.conv_channels) or any(s < 1 for s in self.strides):
             raise ConfigError(
-                f"policy.conv_channels: {len(self.conv_channels)} 3x3 convolutions do not fit a "
-                f"{self.side}x{self.side} window (obs_radius={self.obs_radius})"
+                "policy.conv_strides: one positive stride per convolution (or [] for all 1)"
             )
+        side = self.side
+        for stride in self.strides:
+            if side < 3 or (side - 3) % stride:
+                raise ConfigError(
+                    f"policy.conv_channels/conv_strides: {len(self.conv_channels)} 3x3 "
+                    f"convolutions with strides {self.strides} do not tile a "
+                    f"{self.side}x{self.side} window (obs_radius={self.obs_radius})"
+                )
+            side = (side - 3) // stride + 1
         if self.hidden < 1 or any(c < 1 for c in self.conv_channels):
             raise ConfigError("policy.hidden and policy.conv_channels must be positive")
         return self
@@ -111,15 +135,23 @@ class EpomTrunk(nn.Module):
         super().__init__()
         self.cfg = cfg
         layers: list[nn.Module] = []
-        cin, side = cfg.channels, cfg.side
-        for cout in cfg.conv_channels:
-            layers += [nn.Conv2d(cin, cout, 3), nn.ReLU()]
-            cin, side = cout, side - 2
+        cin = cfg.channels
+        for cout, stride in zip(cfg.conv_channels, cfg.strides):
+            layers += [nn.Conv2d(cin, cout, 3, stride=stride), nn.ReLU()]
+            cin = cout
+        side = cfg.feature_sides[-1]
         self.conv = nn.Sequential(*layers, nn.Flatten())
         extra = 4 + N_ACTIONS + (4 if cfg.goal_distance else 0)
         self.fc = nn.Sequential(nn.Linear(cin * side * side + extra, cfg.hidden), nn.ReLU())
         self.gru = nn.GRUCell(cfg.hidden, cfg.hidden) if cfg.gru else None
         self.channel_index = cfg.channel_index
+        self.in_order = self.channel_index == list(range(len(self.channel_index)))
+
+    def _read(self, obs: torch.Tensor) -> torch.Tensor:
+        """The channels the network reads ([M, C, S, S]; no copy when they are all of them)."""
+        if self.in_order and obs.shape[1] == len(self.channel_index):
+            return obs
+        return obs[:, self.channel_index]
 
     def forward(
         self,
@@ -131,7 +163,7 @@ class EpomTrunk(nn.Module):
         lead = obs.shape[:-3]
         obs = obs.reshape(-1, *obs.shape[-3:])  # [M, 5 or 7, S, S]
         feats = [
-            self.conv(obs[:, self.channel_index]),  # [M, F]
+            self.conv(self._read(obs)),  # [M, F]
             goal_features(goal_vec.reshape(-1, 2)),
             mask.reshape(-1, N_ACTIONS).float(),
         ]

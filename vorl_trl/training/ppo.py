@@ -29,6 +29,7 @@ from vorl_trl.execution.policy import (
     MASK,
     OBS,
     RNN,
+    VALUE,
     EpomPolicy,
     make_actor_critic,
     policy_config_from_dict,
@@ -173,7 +174,9 @@ def make_collector(cfg: TrainConfig, actor, start_frames: int):
         auto_register_policy_transforms=False,
     )
     if c.workers == 1:
-        return Collector(env_fns[0](), actor, **kwargs)
+        # return_same_td: no clone of the whole batch per iteration (the loop reads a shallow
+        # copy of the collector's buffer before the next rollout overwrites it)
+        return Collector(env_fns[0](), actor, return_same_td=True, **kwargs)
     return MultiSyncCollector(env_fns, actor, cat_results="stack", **kwargs)
 
 
@@ -202,7 +205,8 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     gae = GAE(gamma=p.gamma, lmbda=p.gae_lambda, value_network=None, average_gae=False)
     gae.set_keys(**{k: AGENT_KEYS[k] for k in ("advantage", "value_target", "value", "reward",
                                                 "done", "terminated")})  # fmt: skip
-    optim = torch.optim.Adam(loss_module.parameters(), lr=p.lr)
+    # fused: one kernel for all parameters (the per-tensor loop was ~7 % of an update)
+    optim = torch.optim.Adam(loss_module.parameters(), lr=p.lr, fused=True)
 
     frames, iteration, history = 0, 0, []
     if cfg.resume:
@@ -248,9 +252,10 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
                 group["lr"] = p.lr * frac
 
         # ---- GAE on robot-level flags
+        data = data.copy()  # new keys go to this copy, not into the collector's buffer
         expand_done_to_agents(data, N)
         with torch.no_grad():
-            critic(data.get("next"))  # V(s_t+1); V(s_t) came with the data
+            next_values(critic, data, minibatch)  # V(s_t) came with the data
             gae(data)
         flat = TensorDict({"agents": data.get("agents").reshape(-1)}, batch_size=[batch_frames])
         flat = flat.select(*LOSS_KEYS, *([RNN] if cfg.policy.gru else []))
@@ -316,6 +321,33 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
 
 
 # ---------------------------------------------------------------------- helpers
+def next_values(critic, data: TensorDict, chunk: int) -> None:
+    """Write V(s_t+1) into ("next", "agents", "state_value") [*, T, N, 1] of collected `data`.
+
+    Where the step did not end an episode, s_t+1 is the root observation of step t+1, whose
+    value the actor wrote while collecting (same parameters): it is shifted over. The critic
+    runs only on the other next-states (the rollout's last step and episode ends, where the
+    collector reset the world), `chunk` robot-steps at a time.
+    """
+    T = data.shape[-1]
+    value = data.get(VALUE)  # [*, T, N, 1]
+    agents = data.get("next").get("agents")
+    need = data.get(("next", "done")).reshape(-1, T).clone()  # [L, T]
+    need[:, -1] = True
+    out = torch.empty_like(value).view(-1, *value.shape[-3:])  # [L, T, N, 1]
+    out[:, :-1] = value.reshape(out.shape)[:, 1:]
+    picked = agents.reshape(-1, *agents.shape[-2:])[need]  # [K, N]
+    flat = picked.reshape(-1)
+    fresh = torch.cat(
+        [
+            critic(TensorDict({"agents": part}, batch_size=part.batch_size)).get(VALUE)
+            for part in flat.split(chunk)
+        ]
+    )
+    out[need] = fresh.view(*picked.shape, 1)
+    agents.set(VALUE[1], out.view_as(value))
+
+
 def _rollout_stats(data: TensorDict) -> dict[str, float]:
     """Per-robot reward, goal-reach rate (goals reached per robot-step) and finished episodes."""
     nxt = data.get("next")
