@@ -254,3 +254,28 @@ def test_world__cluster_start_is_compact():
     w = World(cfg, 2, seed=0)
     span = w.robot_pos.amax(1) - w.robot_pos.amin(1)
     assert (span <= 2).all()  # nine robots fill a 3x3 patch of an empty map
+
+
+def test_kernels__serial_and_parallel_builds_cache_apart():
+    # numba's cache keys entries by qualified name, signature and bytecode, not by parallel=:
+    # one name for both builds let whichever compiled first serve both (tests compile them in
+    # a different order than training does).
+    from vorl_trl.env import kernels
+
+    for name in ("step_kernel", "observation_kernel", "action_mask_kernel"):
+        kernel = getattr(kernels, name)
+        assert kernel.parallel.targetoptions.get("parallel") is True
+        assert not kernel.serial.targetoptions.get("parallel", False)
+        assert kernel.parallel.py_func.__qualname__ != kernel.serial.py_func.__qualname__
+        assert kernel.parallel.py_func.__code__ is kernel.serial.py_func.__code__
+
+
+def test_kernels__training_batch_runs_parallel_a_small_evaluation_batch_serial():
+    import numpy as np
+
+    from vorl_trl.env import kernels
+
+    choose = kernels._worlds_or_robots(0)
+    assert choose((np.zeros((16, 64, 2)),))  # 16 worlds x 64 robots: the training batch
+    assert not choose((np.zeros((16, 4, 2)),))  # 16 x 4: an evaluation batch
+    assert choose((np.zeros((kernels.PARALLEL_MIN, 1, 2)),))

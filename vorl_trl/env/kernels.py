@@ -7,6 +7,8 @@ arrays in place. The tensor path stays the reference and the device-agnostic (CU
 
 from __future__ import annotations
 
+import types
+
 import numba
 import numpy as np
 
@@ -19,19 +21,56 @@ _DC = np.array([0, 0, 0, -1, 1], dtype=np.int64)
 # Below PARALLEL_MIN worlds the serial build runs: a parallel region's thread barrier costs more
 # than the work of a few worlds (and much more when the cores are busy with other processes).
 PARALLEL_MIN = 64
+# The step's and the observation's work grows with the robots (a sensing window, an observation
+# window and its goal-distance search each), so they also go parallel from PARALLEL_MIN_ROBOTS
+# robots: the training batch, 16 worlds x 64 robots, ran 2x (observation) and 4x (step) faster
+# on 2 cores than the serial builds (an evaluation batch of 16 x 4 stays serial).
+PARALLEL_MIN_ROBOTS = 512
 
 
-def _dispatch(impl):
-    """Parallel (prange over worlds) and serial builds of one kernel, chosen by batch size."""
+def _worlds(args) -> bool:
+    return args[0].shape[0] >= PARALLEL_MIN
+
+
+def _worlds_or_robots(pos: int):
+    """Parallel from PARALLEL_MIN worlds or PARALLEL_MIN_ROBOTS robots (args[pos]: robot_pos)."""
+
+    def go_parallel(args) -> bool:
+        B, N = args[pos].shape[:2]
+        return B >= PARALLEL_MIN or B * N >= PARALLEL_MIN_ROBOTS
+
+    return go_parallel
+
+
+def _dispatch(impl, go_parallel=_worlds):
+    """Parallel (prange over worlds) and serial builds of one kernel, chosen by
+    `go_parallel(args)` (default: at least PARALLEL_MIN worlds).
+
+    The serial build compiles a renamed copy of `impl`: numba's on-disk cache keys an entry by
+    the function's qualified name, signature and bytecode, not by `parallel=`, so two builds of
+    one function shared their cache entries and whichever compiled first served both: which code
+    a 16-world training batch ran, and so its speed, depended on the order of first calls."""
     parallel = numba.njit(cache=True, parallel=True, nogil=True)(impl)
-    serial = numba.njit(cache=True, nogil=True)(impl)
+    serial = numba.njit(cache=True, nogil=True)(_renamed(impl, "_serial"))
 
     def kernel(*args):
-        return (parallel if args[0].shape[0] >= PARALLEL_MIN else serial)(*args)
+        return (parallel if go_parallel(args) else serial)(*args)
 
     kernel.__doc__ = impl.__doc__
     kernel.__name__ = impl.__name__.lstrip("_")
+    kernel.parallel, kernel.serial = parallel, serial
     return kernel
+
+
+def _renamed(impl, suffix: str):
+    """A copy of the function `impl` whose name and qualified name end with `suffix`."""
+    copy = types.FunctionType(
+        impl.__code__, impl.__globals__, impl.__name__ + suffix, impl.__defaults__,
+        impl.__closure__,
+    )  # fmt: skip
+    copy.__qualname__ = impl.__qualname__ + suffix
+    copy.__doc__, copy.__module__ = impl.__doc__, impl.__module__
+    return copy
 
 
 @numba.njit(cache=True, inline="always")
@@ -473,7 +512,7 @@ def _nearest_frontier_kernel(frontier, robot_pos, need, out_goals):
                 out_goals[b, i, 1] = -1
 
 
-step_kernel = _dispatch(_step_kernel)
-observation_kernel = _dispatch(_observation_kernel)
+step_kernel = _dispatch(_step_kernel, _worlds_or_robots(5))
+observation_kernel = _dispatch(_observation_kernel, _worlds_or_robots(2))
 action_mask_kernel = _dispatch(_action_mask_kernel)
 nearest_frontier_kernel = _dispatch(_nearest_frontier_kernel)
