@@ -23,8 +23,9 @@ _DC = np.array([0, 0, 0, -1, 1], dtype=np.int64)
 PARALLEL_MIN = 64
 # The step's and the observation's work grows with the robots (a sensing window, an observation
 # window and its goal-distance search each), so they also go parallel from PARALLEL_MIN_ROBOTS
-# robots: the training batch, 16 worlds x 64 robots, ran 2x (observation) and 4x (step) faster
-# on 2 cores than the serial builds (an evaluation batch of 16 x 4 stays serial).
+# robots: the training batch, 16 worlds x 64 robots, ran about 2x faster (observation, and the
+# whole World.step) on 2 cores than with the serial builds (an evaluation batch of 16 x 4 stays
+# serial).
 PARALLEL_MIN_ROBOTS = 512
 
 
