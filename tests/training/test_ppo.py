@@ -185,21 +185,28 @@ def test_train_env__redraws_worlds_explored_at_reset():
     assert not td["done"].any() and not env.world.done.any()
 
 
-def test_train_env__gru_state_carries_over_steps_and_resets_with_the_world():
+def collect_tiny(gru: bool, frames: int):
+    """One batch of `frames` env steps from 3 worlds of 10x10, 2 robots, 6-step episodes (so
+    the batch holds resets), collected by a fresh policy; returns (data, critic)."""
     from torchrl.collectors import Collector
 
     from vorl_trl.execution.policy import PolicyConfig, make_actor_critic
     from vorl_trl.training.envs import make_train_env
 
-    pc = PolicyConfig(gru=True)
+    pc = PolicyConfig(gru=gru)
     env = make_train_env(
         EnvConfig(size=10, robots=2, dynamic_obstacles=1, max_steps=6), pc, None, 0.05, 3, 0
     )
-    actor, _, _ = make_actor_critic(EpomPolicy(pc))
-    collector = Collector(env, actor, frames_per_batch=30, total_frames=30, trust_policy=True,
-                          auto_register_policy_transforms=False)  # fmt: skip
+    actor, critic, _ = make_actor_critic(EpomPolicy(pc))
+    collector = Collector(env, actor, frames_per_batch=frames, total_frames=frames,
+                          trust_policy=True, auto_register_policy_transforms=False)  # fmt: skip
     data = next(iter(collector))
     collector.shutdown()
+    return data, critic
+
+
+def test_train_env__gru_state_carries_over_steps_and_resets_with_the_world():
+    data, _ = collect_tiny(gru=True, frames=30)
     h, h_next = data["agents", "rnn_h"], data["next", "agents", "rnn_h"]  # [B, T, N, hidden]
     done = data["next", "done"].squeeze(-1)[:, :-1]  # [B, T-1]
     assert h[:, 0].abs().max() == 0 and h_next.abs().max() > 0
@@ -209,21 +216,9 @@ def test_train_env__gru_state_carries_over_steps_and_resets_with_the_world():
 
 @pytest.mark.parametrize("gru", [False, True])
 def test_next_values__shifted_values_equal_the_critic_on_every_next_state(gru):
-    from torchrl.collectors import Collector
-
-    from vorl_trl.execution.policy import PolicyConfig, make_actor_critic
-    from vorl_trl.training.envs import make_train_env
     from vorl_trl.training.ppo import next_values
 
-    pc = PolicyConfig(gru=gru)
-    env = make_train_env(
-        EnvConfig(size=10, robots=2, dynamic_obstacles=1, max_steps=6), pc, None, 0.05, 3, 0
-    )
-    actor, critic, _ = make_actor_critic(EpomPolicy(pc))
-    collector = Collector(env, actor, frames_per_batch=45, total_frames=45, trust_policy=True,
-                          auto_register_policy_transforms=False)  # fmt: skip
-    data = next(iter(collector))
-    collector.shutdown()
+    data, critic = collect_tiny(gru, frames=45)
     assert data["next", "done"].any()  # resets inside the rollout: the unshifted case
     with torch.no_grad():
         next_values(critic, data, chunk=7)
