@@ -20,6 +20,7 @@ from pathlib import Path
 COMMANDS = {
     "vorl-eval": "evaluate",
     "vorl-train": "train",
+    "vorl-train-dhc": "train_dhc",
     "vorl-pretrain-gate": "pretrain_gate",
     "vorl-bench": "bench",
     "vorl-report": "report",
@@ -30,6 +31,7 @@ COMMANDS = {
 DESCRIPTIONS = {
     "vorl-eval": "evaluate exploration methods on batched worlds (one setting, a sweep, or +experiment=NAME)",
     "vorl-train": "train the reactive exploration policy with TorchRL PPO",
+    "vorl-train-dhc": "train the DHC or PICO executor with TorchRL DQN (algo=dhc|pico)",
     "vorl-pretrain-gate": "fit the warm-start gate on self-supervised rollouts",
     "vorl-bench": "time the env, one allocation round / planner step, or PPO training",
     "vorl-report": "summarise a sweep directory (vorl-eval -m ...) into summary.csv / summary.md",

@@ -30,6 +30,7 @@ from vorl_trl.allocation import ALLOCATOR_CONFIGS
 from vorl_trl.cli.rundir import initialize_conf
 from vorl_trl.env.config import ConfigError, EnvConfig
 from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
+from vorl_trl.execution.dhc import DhcExecutorConfig, PicoExecutorConfig
 from vorl_trl.execution.gate import GateConfig
 from vorl_trl.execution.hybrid import HybridExecutorConfig, RuleExecutorConfig
 from vorl_trl.execution.icbs import IcbsExecutorConfig
@@ -132,6 +133,8 @@ GROUP_SCHEMAS: dict[str, dict[str, type]] = {
         "rule": RuleExecutorConfig,
         "icbs": IcbsExecutorConfig,
         "mats_lp": MatsLpExecutorConfig,
+        "dhc": DhcExecutorConfig,
+        "pico": PicoExecutorConfig,
     },
     "allocator": {
         "nearest": NearestAllocatorConfig,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from vorl_trl.execution.dhc import DhcExecutor, DhcExecutorConfig, PicoExecutor, PicoExecutorConfig
 from vorl_trl.execution.hybrid import (
     HybridExecutor,
     HybridExecutorConfig,
@@ -14,6 +15,8 @@ from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy, mak
 from vorl_trl.execution.rl_executor import RlExecutor, RlExecutorConfig
 
 __all__ = [
+    "DhcExecutor",
+    "DhcExecutorConfig",
     "EpomPolicy",
     "HybridExecutor",
     "HybridExecutorConfig",
@@ -21,6 +24,8 @@ __all__ = [
     "IcbsExecutorConfig",
     "MatsLpExecutor",
     "MatsLpExecutorConfig",
+    "PicoExecutor",
+    "PicoExecutorConfig",
     "PolicyConfig",
     "RlExecutor",
     "RlExecutorConfig",

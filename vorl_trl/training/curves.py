@@ -19,8 +19,20 @@ PANELS = (
 )
 
 
-def plot_training_curve(metrics: str | Path, out: str | Path, title: str | None = None) -> Path:
-    """A 2x3 grid of the PANELS keys against agent-frames; returns the PNG path."""
+# vorl-train-dhc (DHC / PICO by DQN)
+DQN_PANELS = (
+    ("train/reward", "reward per robot-step (DHC's)"),
+    ("train/loss_td", "TD loss (Huber)"),
+    ("train/stage", "curriculum stage"),
+    ("train/stage_pass_rate", "stage pass rate (episode SR)"),
+    ("train/priority_accuracy", "PICO: priority accuracy"),
+    ("time/frames_per_s", "agent-frames / s"),
+)
+
+
+def plot_training_curve(metrics: str | Path, out: str | Path, title: str | None = None,
+                        panels: tuple = PANELS) -> Path:  # fmt: skip
+    """A 2x3 grid of the `panels` keys against agent-frames; returns the PNG path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -28,7 +40,7 @@ def plot_training_curve(metrics: str | Path, out: str | Path, title: str | None 
 
     history = json.loads(Path(metrics).read_text())["history"]
     fig, axes = plt.subplots(2, 3, figsize=(12, 6), constrained_layout=True)
-    for ax, (key, label) in zip(axes.flat, PANELS, strict=True):
+    for ax, (key, label) in zip(axes.flat, panels, strict=True):
         rows = [h for h in history if key in h]
         ax.plot([h["frames"] / 1e6 for h in rows], [h[key] for h in rows],
                 marker="o" if key.startswith("eval/") else None, lw=1)  # fmt: skip
