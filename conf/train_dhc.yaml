@@ -60,6 +60,7 @@ curriculum:
   pass_rate: 0.9
   window: 200
   dynamic_density: 0.01
+  stat_share: 0.4   # DHC counts its 8 least-exploring actors of 20 in the pass rates
 
 collector:
   total_frames: 600000000

@@ -232,8 +232,10 @@ def train(cfg: DqnTrainConfig, run_dir: str | Path) -> dict:
                     rb.extend(items)
                     stored += items.shape[0] * N
                 # ---- curriculum bookkeeping
-                done = data.get(("next", "done")).squeeze(-1)
-                for s in data.get(("next", "terminated")).squeeze(-1)[done].tolist():
+                done = data.get(("next", "done")).squeeze(-1)  # [B, T]
+                counted = done[B - max(1, round(cfg.curriculum.stat_share * B)):]  # least epsilon
+                success = data.get(("next", "terminated")).squeeze(-1)[B - counted.shape[0]:]
+                for s in success[counted].tolist():
                     results.append(bool(s))
                 state["episodes"] += int(done.sum())
                 # ---- updates

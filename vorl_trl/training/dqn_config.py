@@ -63,6 +63,9 @@ class CurriculumConfig:
     pass_rate: float = 0.9
     window: int = 200
     dynamic_density: float = 0.01
+    # DHC worker.py counts only actors 12..19 of 20 (the 8 with the least exploration) in the
+    # pass rates: here the same share of the worlds, those with the smallest epsilon
+    stat_share: float = 0.4
 
 
 @dataclass
@@ -123,8 +126,8 @@ class DqnTrainConfig:
             raise ConfigError("curriculum.sizes and curriculum.robots must be non-empty and of one length")
         if any(s < 7 for s in c.sizes) or any(r < 1 for r in c.robots):
             raise ConfigError("curriculum sizes must be >= 7 and robots >= 1")
-        if not 0 < c.pass_rate <= 1 or c.window < 1 or not 0 <= c.dynamic_density < 0.5:
-            raise ConfigError("curriculum: pass_rate in (0, 1], window >= 1, dynamic_density in [0, 0.5)")
+        if not 0 < c.pass_rate <= 1 or c.window < 1 or not 0 <= c.dynamic_density < 0.5 or not 0 < c.stat_share <= 1:
+            raise ConfigError("curriculum: pass_rate and stat_share in (0, 1], window >= 1, dynamic_density in [0, 0.5)")
         d = self.dqn
         ints = {"n_step": (1, 64), "seq_len": (1, 256), "batch_size": (1, 1 << 20),
                 "target_update": (1, 1 << 30), "buffer_transitions": (1, 1 << 31),
