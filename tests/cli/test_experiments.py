@@ -28,7 +28,7 @@ SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=8", "progress=false"]
 # The end-to-end runs keep every method, map and allocator but only the two extreme values of
 # the long numeric axes (the test budget on 2 busy cores; the expansion test counts them all).
 SELECT = {  # preset -> (override, settings it keeps)
-    "table1": ('experiment.select=["D=8","D=64"]', 20),
+    "table1": ('experiment.select=["D=8","D=64"]', 24),
     "allocator_scaling": ('experiment.select=["N=4","N=64"]', 8),
 }
 # Extra overrides of the end-to-end runs: MATS-LP's 250 expansion rounds per step are the cost
@@ -36,7 +36,7 @@ SELECT = {  # preset -> (override, settings it keeps)
 EXTRA = {"table1": ["experiment.params.mats_lp_expansions=4"]}
 # preset -> (settings, files besides results.csv, a paper figure its table must show)
 PRESETS = {
-    "table1": (40, ["table.md", "table.tex", "table1.png"], "0.91 ± 0.07"),
+    "table1": (48, ["table.md", "table.tex", "table1.png"], "0.91 ± 0.07"),
     "table2": (4, ["table.md", "table.tex", "table2.png"], "0.69 ± 0.05"),
     "ablation_coupling": (4, ["table.md", "table.tex", "ablation_coupling.png"], None),
     "allocator_scaling": (20, ["table.md", "table.tex", "allocator_scaling.png"], "42.2"),
