@@ -53,7 +53,7 @@ eval:
   every_frames: 2_000_000    # deterministic rollouts on fresh worlds (and at the end)
   num_envs: 4
   max_steps: null            # null: full episodes (T_max)
-  seed: 5000
+  seed: 6000                 # PPO's own evaluation stream (vorl_trl/seeds.py: TRAIN_EVAL_SEED)
 
 logger:
   tensorboard: true

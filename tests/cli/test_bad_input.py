@@ -15,7 +15,8 @@ from vorl_trl.cli import bench as bench_cli
 from vorl_trl.cli import evaluate as eval_cli
 from vorl_trl.cli import pretrain_gate as gate_cli
 from vorl_trl.cli import train as train_cli
-from vorl_trl.env import ConfigError, RewardConfig, make_env
+from vorl_trl.env import RewardConfig, make_env
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, default_checkpoint
 from vorl_trl.integrity import save_atomic
 
@@ -63,6 +64,9 @@ def _files(tmp: Path) -> dict[str, Path]:
     f["other_arch"] = save_atomic({"policy": small.state_dict(), "optimizer": optim.state_dict(),
                                    "frames": 1024, "iteration": 1, "config": {},
                                    "policy_config": asdict(small.cfg)}, tmp / "other.pt")  # fmt: skip
+    # weights that do not fit the network their own policy_config describes
+    f["mismatch"] = save_atomic({"policy": small.state_dict(), "policy_config": asdict(PolicyConfig())},
+                                tmp / "mismatch.pt")  # fmt: skip
     return f
 
 
@@ -101,6 +105,8 @@ CASES = [
     ("eval", [*TINY, "executor=rl", "executor.checkpoint={text}"], ["text.pt", "not a readable"]),
     ("eval", [*TINY, "executor=rl", "executor.checkpoint={empty}"], ["empty.pt", "empty"]),
     ("eval", [*TINY, "executor=rl", "executor.checkpoint={flipped}"], ["flip.pt", "digest"]),
+    # weights of another network: the loader names its file (no search of traceback frames)
+    ("eval", [*TINY, "executor=rl", "executor.checkpoint={mismatch}"], ["mismatch.pt", "size mismatch"]),
     ("eval", [*TINY, "+experiment=smoke", "experiment.scale=0"], ["experiment.scale", "0"]),
     ("eval", ["-m", *TINY, "env.p_occ=0.3,1.5,0.2"], ["job env.p_occ=1.5:", "p_occ"]),
     (

@@ -16,7 +16,8 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from vorl_trl.cli import evaluate as cli
-from vorl_trl.env import ConfigError, EnvConfig
+from vorl_trl.env import EnvConfig
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation import RESULTS_COLUMNS, EvalConfig, prepare, read_episode
 from vorl_trl.evaluation.components import allocator_registry, executor_registry
 

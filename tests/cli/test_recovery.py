@@ -221,10 +221,8 @@ def test_preset__disk_full_mid_run_is_one_line_and_keeps_the_finished_settings(
     import errno
     import importlib
 
-    aggregate = importlib.import_module(
-        "vorl_trl.evaluation.aggregate"
-    )  # the module, not the function
-    real, writes = aggregate._atomic_write, []
+    files = importlib.import_module("vorl_trl.evaluation.files")  # the module, not the function
+    real, writes = files.atomic_write, []
 
     def full_on_the_second_setting(path, text):
         if Path(path).parent.name == "settings":
@@ -235,11 +233,11 @@ def test_preset__disk_full_mid_run_is_one_line_and_keeps_the_finished_settings(
 
     run = tmp_path / "run"
     argv = ["+experiment=smoke", "runs=2", "env.max_steps=10", "progress=false"]
-    monkeypatch.setattr(aggregate, "_atomic_write", full_on_the_second_setting)
+    monkeypatch.setattr(files, "atomic_write", full_on_the_second_setting)
     code, _, err = _main(monkeypatch, capsys, *argv, f"hydra.run.dir={run}")
     assert code == 1 and len(err.strip().splitlines()) == 1, err
     assert "No space left on device" in err and f"resume={run}" in err and "Traceback" not in err
     assert len(list((run / "settings").glob("*.json"))) == 1
-    monkeypatch.setattr(aggregate, "_atomic_write", real)
+    monkeypatch.setattr(files, "atomic_write", real)
     code, out, err = _main(monkeypatch, capsys, *argv, f"resume={run}")
     assert code == 0 and out.count("(kept from the earlier run)") == 1, err

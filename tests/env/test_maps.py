@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from vorl_trl.env import ConfigError, EnvConfig, World
+from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.config import resolve_device
-from vorl_trl.env.maps import factory_layout, fill_components, load_movingai
+from vorl_trl.env.layouts import factory_layout, fill_components
+from vorl_trl.env.maps import load_movingai
+from vorl_trl.errors import ConfigError
 
 
 def test_maps__fill_components_keeps_the_largest():

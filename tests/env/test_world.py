@@ -8,8 +8,9 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from vorl_trl.env import ConfigError, EnvConfig, World
+from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.dynamics import ACTION_DELTAS
+from vorl_trl.errors import ConfigError
 
 
 def random_feasible(world: World, gen: torch.Generator) -> torch.Tensor:

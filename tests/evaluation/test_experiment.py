@@ -8,13 +8,14 @@ import json
 import numpy as np
 import pytest
 
-from vorl_trl.env import ConfigError, EnvConfig
+from vorl_trl.env import EnvConfig
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation import RESULTS_COLUMNS, EvalConfig
+from vorl_trl.evaluation.aggregate import coverage_matrix
 from vorl_trl.evaluation.config import AxisConfig, ExperimentConfig, LevelConfig, PlotConfig
 from vorl_trl.evaluation.experiment import (
     apply_scale,
     check_experiment,
-    coverage_matrix,
     expand,
     run_experiment,
 )

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vorl_trl.env import EnvConfig, World
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.rollout import rollout
 from vorl_trl.execution.icbs import IcbsExecutor, IcbsExecutorConfig
 from vorl_trl.execution.icbs_kernels import BIG, SOLVED, bfs_field, solve_world

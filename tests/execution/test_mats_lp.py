@@ -10,8 +10,8 @@ import torch
 
 from tests.hand_worlds import hand_world
 from vorl_trl.env import EnvConfig, World
-from vorl_trl.env.config import ConfigError
 from vorl_trl.env.goals import NearestFrontierGoals
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.rollout import rollout
 from vorl_trl.execution.mats_lp import MatsLpExecutor, MatsLpExecutorConfig
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy

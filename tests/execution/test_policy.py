@@ -62,14 +62,14 @@ def test_policy__argmax_never_picks_masked_action():
 
 
 def test_policy__config_rejects_too_many_convolutions():
-    from vorl_trl.env import ConfigError
+    from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="conv_channels"):
         EpomPolicy(PolicyConfig(conv_channels=[4, 4, 4, 4]))
 
 
 def test_policy__stride_two_first_convolution_keeps_the_window_centred():
-    from vorl_trl.env import ConfigError
+    from vorl_trl.errors import ConfigError
 
     cfg = PolicyConfig(obs_radius=5, conv_channels=[16, 32], conv_strides=[2, 1])
     assert cfg.feature_sides == [5, 3]

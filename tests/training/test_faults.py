@@ -17,7 +17,7 @@ import torch
 from cli_main import run_main
 
 from vorl_trl.cli import train as cli
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 from vorl_trl.integrity import CorruptFile
 from vorl_trl.training import ppo
 from vorl_trl.training.config import CollectorConfig, LoggerConfig, TrainConfig, check_resume

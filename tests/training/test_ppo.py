@@ -10,15 +10,16 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 
-from vorl_trl.env import ConfigError, EnvConfig, ExplorationEnv
+from vorl_trl.env import EnvConfig, ExplorationEnv
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy
 from vorl_trl.training import ExplorationShaping
 from vorl_trl.training.config import (
     CollectorConfig,
-    EvalConfig,
     LoggerConfig,
     PPOConfig,
     TrainConfig,
+    TrainEvalConfig,
 )
 from vorl_trl.training.envs import make_train_env
 from vorl_trl.training.ppo import load_checkpoint, train
@@ -32,7 +33,7 @@ def tiny_config(total_frames: int = 128, **more) -> TrainConfig:
         ),
         collector=CollectorConfig(total_frames=total_frames, frames_per_batch=128, num_envs=4),
         ppo=PPOConfig(epochs=1, minibatch_size=64, lr=1e-3),
-        eval=EvalConfig(every_frames=0, num_envs=1, max_steps=8),
+        eval=TrainEvalConfig(every_frames=0, num_envs=1, max_steps=8),
         logger=LoggerConfig(tensorboard=False, progress_bar=False),
         **more,
     )

@@ -24,7 +24,8 @@ import torch
 
 from vorl_trl import __version__
 from vorl_trl.cli import USER_OMP_WAIT_POLICY
-from vorl_trl.env import ConfigError, make_env
+from vorl_trl.env import make_env
+from vorl_trl.errors import ConfigError
 
 
 def random_feasible(mask: torch.Tensor, generator: torch.Generator) -> torch.Tensor:

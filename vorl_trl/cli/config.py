@@ -28,7 +28,8 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBase
 from vorl_trl import __version__
 from vorl_trl.allocation import ALLOCATOR_CONFIGS
 from vorl_trl.cli.rundir import initialize_conf
-from vorl_trl.env.config import ConfigError, EnvConfig
+from vorl_trl.env.config import EnvConfig
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
 from vorl_trl.execution.gate import GateConfig
 from vorl_trl.execution.hybrid import HybridExecutorConfig, RuleExecutorConfig

@@ -40,7 +40,7 @@ from vorl_trl.cli.config import (
     precheck,
     register_configs,
 )
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.config import EvalConfig, ExperimentConfig
 from vorl_trl.evaluation.experiment import (
     PARTIAL_RESULTS,
@@ -126,7 +126,8 @@ def compose_settings(
 
 def record_map_size(node: DictConfig, env) -> None:
     """A map run's resolved config says the map's real size (not the schema's `env.size: 40`)."""
-    from vorl_trl.env.maps import LAYOUTS, fixed_map
+    from vorl_trl.env.layouts import LAYOUTS
+    from vorl_trl.env.maps import fixed_map
 
     if env.map is None or env.map in LAYOUTS:
         return

@@ -28,7 +28,7 @@ from vorl_trl.cli.config import (
     precheck,
     register_configs,
 )
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import build_allocator
 from vorl_trl.execution.hybrid import HybridExecutor, HybridExecutorConfig
 from vorl_trl.planning.executor import RandomExecutor

@@ -25,13 +25,15 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from vorl_trl.cli.config import CONF_PATH, handle_version, register_configs
-from vorl_trl.env.config import ConfigError, EnvConfig
+from vorl_trl.env.config import EnvConfig
 from vorl_trl.env.world import World
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import build_allocator
 from vorl_trl.execution.features import FEATURE_SETS
 from vorl_trl.execution.gate import fit_gate, save_gate
 from vorl_trl.execution.probe import ALL_FEATURES, collect_probe_pairs, cross_validated_auc
 from vorl_trl.execution.rl_executor import RlExecutor
+from vorl_trl.seeds import DEV_SEED
 
 PROG = "vorl-probe"
 log = logging.getLogger("vorl_trl.cli.probe")  # stdout and the job's .log (cli.config.JOB_LOGGING)
@@ -47,7 +49,7 @@ class ProbeConfig:
     batches: int = 1  # batches of `worlds` (fresh world ids each)
     # obstacle counts the batches cycle through (batch k: entry k % len); [] = env's own
     dynamic_obstacles: list[int] = field(default_factory=list)
-    seed: int = 20_000  # development seeds (SPEC 6)
+    seed: int = DEV_SEED  # development seeds (SPEC 6)
     horizon: int = 4  # H: steps each branch runs from a probed state
     every: int = 16  # a probe every this many steps of the base rollout
     w_dist: float = 3.0  # weight of the robot's BFS progress against the cells it observes first

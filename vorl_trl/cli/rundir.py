@@ -22,7 +22,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir, initialize_config_module
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.report import JOBS_FILE
 
 LOCK = ".vorl.lock"

@@ -57,7 +57,7 @@ from vorl_trl.cli.config import (  # noqa: E402
     precheck,
     register_configs,
 )
-from vorl_trl.env.config import ConfigError  # noqa: E402
+from vorl_trl.errors import ConfigError  # noqa: E402
 from vorl_trl.execution.policy import PolicyConfig  # noqa: E402
 from vorl_trl.training.config import TrainConfig, check_resume, resume_checkpoint  # noqa: E402
 

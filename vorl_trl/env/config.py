@@ -9,12 +9,11 @@ from typing import Any
 
 import torch
 
+from vorl_trl.env.layouts import LAYOUTS
+from vorl_trl.errors import ConfigError
+
 # SPEC section 1: episode budgets of the paper's maps; any other size gets 8 * max(H, W).
 _T_MAX = {40: 320, 80: 480, 64: 512}
-
-
-class ConfigError(ValueError):
-    """An invalid setting, raised before any work with one line saying what and why."""
 
 
 # Seeds are whole int64 values (the keyed hash and torch.Generator take 64 bits): a seed that
@@ -147,8 +146,6 @@ class EnvConfig:
 
     def validate(self) -> EnvConfig:
         """Raise ConfigError on the first invalid field; returns self for chaining."""
-        from vorl_trl.env.maps import LAYOUTS  # local: maps imports this module
-
         check_finite(self, "env.")
         for name in ("size", "height", "width", "robots", "dynamic_obstacles", "sense_radius",
                      "obs_radius", "max_steps", "reassign_every"):  # fmt: skip

@@ -7,10 +7,11 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from vorl_trl.env.config import ConfigError, EnvConfig, RewardConfig, resolve_device
+from vorl_trl.env.config import EnvConfig, RewardConfig, resolve_device
 from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
 from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS, local_observation
 from vorl_trl.env.world import World
+from vorl_trl.errors import ConfigError
 
 
 class ExplorationEnv(EnvBase):

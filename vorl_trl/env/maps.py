@@ -5,56 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
-from vorl_trl.env.config import ConfigError, EnvConfig
+from vorl_trl.env.config import EnvConfig
+from vorl_trl.env.layouts import LAYOUTS, closed_cells, fill_components
 from vorl_trl.env.rng import world_rng
+from vorl_trl.errors import ConfigError
 
-_FOUR = ndimage.generate_binary_structure(2, 1)
+# MovingAI's terrain characters (https://movingai.com/benchmarks/formats.html)
 _MOVINGAI_FREE = set(".GS")
-
-
-def fill_components(obstacle: np.ndarray) -> np.ndarray:
-    """Make every free cell outside the largest 4-connected free component an obstacle. [H, W] bool."""
-    labels, n = ndimage.label(~obstacle, structure=_FOUR)
-    if n <= 1:
-        return obstacle.copy()
-    sizes = np.bincount(labels.ravel())
-    sizes[0] = 0
-    return labels != int(sizes.argmax())
+_MOVINGAI_BLOCKED = set("@OTW")
 
 
 def random_map(rng: np.random.Generator, H: int, W: int, p_occ: float) -> np.ndarray:
     """Bernoulli(p_occ) obstacles, then component filling. [H, W] bool (True = obstacle)."""
     return fill_components(rng.random((H, W)) < p_occ)
-
-
-def factory_layout(H: int, W: int) -> np.ndarray:
-    """A warehouse: rows of 2-cell-deep shelves in blocks of 6, with 2-cell aisles and a cross aisle."""
-    obstacle = np.zeros((H, W), dtype=bool)
-    cross = W // 2
-    for r in range(2, H - 2, 4):  # shelf rows r, r+1; aisle rows r+2, r+3
-        for c0 in range(2, W - 2, 8):  # shelf blocks of 6, gaps of 2
-            c1 = min(c0 + 6, W - 2)
-            obstacle[r : min(r + 2, H - 2), c0:c1] = True
-        obstacle[r : r + 2, max(cross - 1, 0) : cross + 1] = False
-    return fill_components(obstacle)
-
-
-def empty_layout(H: int, W: int) -> np.ndarray:
-    return np.zeros((H, W), dtype=bool)
-
-
-LAYOUTS = {"factory": factory_layout, "empty": empty_layout}
-
-
-# MovingAI's terrain characters (https://movingai.com/benchmarks/formats.html)
-_MOVINGAI_BLOCKED = set("@OTW")
-
-
-def closed_cells(obstacle: np.ndarray) -> int:
-    """Free cells outside the largest 4-connected free component (what `fill_components` closes)."""
-    return int((~obstacle).sum() - (~fill_components(obstacle)).sum())
 
 
 def load_movingai(path: str | Path, components: str = "largest") -> np.ndarray:

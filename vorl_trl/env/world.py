@@ -9,9 +9,10 @@ import numpy as np
 import torch
 
 from vorl_trl.env import dynamics as dyn
-from vorl_trl.env.config import ConfigError, EnvConfig, check_explorable, check_seed, resolve_device
+from vorl_trl.env.config import EnvConfig, check_explorable, check_seed, resolve_device
 from vorl_trl.env.kernels import action_mask_kernel, step_kernel
 from vorl_trl.env.maps import generate_world, map_with_info
+from vorl_trl.errors import ConfigError
 
 
 @dataclass
@@ -387,7 +388,8 @@ class World:
 
 def _check_map(grid: np.ndarray, components: str = "largest") -> tuple[np.ndarray, int]:
     """A user-given static map: ([H, W] bool (True = obstacle) component-filled, cells closed)."""
-    from vorl_trl.env.maps import _keep_largest, closed_cells
+    from vorl_trl.env.layouts import closed_cells
+    from vorl_trl.env.maps import _keep_largest
 
     grid = np.asarray(grid)
     if grid.ndim != 2 or min(grid.shape) < 2:

@@ -23,6 +23,7 @@ from vorl_trl.evaluation.config import (
     NearestAllocatorConfig,
     RandomExecutorConfig,
 )
+from vorl_trl.evaluation.experiment import evaluate
 from vorl_trl.evaluation.record import (
     RECORD_SPEC,
     check_record,
@@ -31,7 +32,7 @@ from vorl_trl.evaluation.record import (
     write_episode,
 )
 from vorl_trl.evaluation.rollout import RolloutResult, rollout
-from vorl_trl.evaluation.runner import evaluate, prepare, setting_of
+from vorl_trl.evaluation.runner import prepare, setting_of
 
 __all__ = [
     "CI_METHOD",

@@ -24,7 +24,6 @@ import csv
 import io
 import json
 import math
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from vorl_trl.evaluation.files import atomic_write
 from vorl_trl.evaluation.record import json_ready
 from vorl_trl.evaluation.rollout import RolloutResult
 
@@ -151,21 +151,6 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def _atomic_write(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())  # the bytes are on disk before the name points at them
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
 def write_results_csv(path: str | Path, rows: list[dict]) -> Path:
     """results.csv with exactly RESULTS_COLUMNS, written atomically (NaN as an empty cell)."""
     buf = io.StringIO()
@@ -173,9 +158,22 @@ def write_results_csv(path: str | Path, rows: list[dict]) -> Path:
     writer.writerow(RESULTS_COLUMNS)
     for row in rows:
         writer.writerow([_cell(row[col]) for col in RESULTS_COLUMNS])
-    return _atomic_write(Path(path), buf.getvalue())
+    return atomic_write(Path(path), buf.getvalue())
 
 
 def write_json(path: str | Path, obj: Any) -> Path:
     """Strict JSON (NaN -> null), written atomically."""
-    return _atomic_write(Path(path), json.dumps(json_ready(obj), indent=1, allow_nan=False) + "\n")
+    return atomic_write(Path(path), json.dumps(json_ready(obj), indent=1, allow_nan=False) + "\n")
+
+
+def coverage_matrix(episodes: list[dict[str, Any]], length: int | None = None) -> np.ndarray:
+    """[runs, T] coverage of each episode at t = 0..T-1, an ended episode held at its last value
+    (T = the longest episode + 1 unless given)."""
+    curves = [np.asarray(e["coverage"], dtype=np.float64) for e in episodes]
+    T = length or max(len(c) for c in curves)
+    out = np.empty((len(curves), T))
+    for i, c in enumerate(curves):
+        n = min(len(c), T)
+        out[i, :n] = c[:n]
+        out[i, n:] = c[n - 1]
+    return out

@@ -9,34 +9,25 @@ EnvConfig) and, for allocators, `reassign_every` (EnvConfig.reassign_every, Delt
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import inspect
 from dataclasses import fields, is_dataclass
 from typing import Any
 
-from vorl_trl.env.config import ConfigError
+import vorl_trl.execution  # noqa: F401 - its modules register their executors
+from vorl_trl.allocation import ALLOCATORS
 from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
+from vorl_trl.errors import ConfigError
 from vorl_trl.planning.executor import EXECUTORS, Executor
 
 
-def _optional_module(name: str) -> Any:
-    """Import a package of the project that may not exist yet (None when it does not)."""
-    return importlib.import_module(name) if importlib.util.find_spec(name) is not None else None
-
-
 def executor_registry() -> dict[str, type[Executor]]:
-    """name -> Executor class; importing `vorl_trl.execution` lets its executors register."""
-    _optional_module("vorl_trl.execution")
+    """name -> Executor class (the executors of `vorl_trl.planning` and `vorl_trl.execution`)."""
     return dict(EXECUTORS)
 
 
 def allocator_registry() -> dict[str, type[GoalProvider]]:
     """name -> GoalProvider class: `nearest` plus `vorl_trl.allocation.ALLOCATORS`."""
-    registry: dict[str, type[GoalProvider]] = {"nearest": NearestFrontierGoals}
-    module = _optional_module("vorl_trl.allocation")
-    registry.update(getattr(module, "ALLOCATORS", {}))
-    return registry
+    return {"nearest": NearestFrontierGoals, **ALLOCATORS}
 
 
 def build(group: str, option: Any, registry: dict[str, type], context: dict[str, Any]) -> Any:

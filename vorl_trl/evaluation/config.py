@@ -16,14 +16,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vorl_trl.env.config import (
-    ConfigError,
     EnvConfig,
     check_finite,
     check_range,
     check_seed,
     resolve_device,
 )
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.gate import GateConfig, check_gate_config
+from vorl_trl.seeds import EVAL_SEED
 
 GATE_PRESETS = {  # gate option -> (init, online)
     "cold_static": ("cold", False),
@@ -31,9 +32,6 @@ GATE_PRESETS = {  # gate option -> (init, online)
     "cold_adapt": ("cold", True),
     "warm_adapt": ("warm", True),
 }
-
-# SPEC section 6: evaluation seeds start at 10 000, disjoint from training and gate fitting.
-EVAL_SEED = 10_000
 
 # Ranges of the executor / allocator options' numeric fields, by field name (every float field
 # is also checked to be finite, whatever its name): name -> (lo, hi, lo_open).

@@ -31,10 +31,11 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
 from tqdm import tqdm
 
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
+from vorl_trl.evaluation import files
+from vorl_trl.evaluation.aggregate import Setting, coverage_matrix, write_json, write_results_csv
 from vorl_trl.evaluation.config import EvalConfig, ExperimentConfig
 from vorl_trl.evaluation.runner import (
     SettingOutput,
@@ -298,12 +299,16 @@ def run_experiment(
     return outputs
 
 
+def evaluate(cfg: EvalConfig, out_dir: str | Path) -> dict[str, Any]:
+    """Validate, roll out the `cfg.runs` worlds as one batch, write the files (GIFs and
+    TensorBoard scalars too when cfg asks); the results row."""
+    return run_experiment(ExperimentConfig(), [SettingSpec()], [cfg], out_dir)[0].row
+
+
 def write_experiment_json(
     out_dir: Path, exp: ExperimentConfig, specs: list[SettingSpec], names: list[str]
 ) -> Path:
     """The experiment (axes as label lists) and, per setting, its name, labels and overrides."""
-    from vorl_trl.evaluation.aggregate import write_json
-
     doc = {
         "name": exp.name,
         "title": exp.title,
@@ -317,10 +322,6 @@ def write_experiment_json(
         "settings": [{"setting": n, **asdict(s)} for n, s in zip(names, specs, strict=True)],
     }
     return write_json(out_dir / EXPERIMENT_FILE, doc)
-
-
-def read_experiment_json(run_dir: str | Path) -> dict[str, Any]:
-    return json.loads((Path(run_dir) / EXPERIMENT_FILE).read_text())
 
 
 def _identity(cfg: EvalConfig) -> Any:
@@ -339,22 +340,18 @@ def _to_json(obj: Any) -> str:
 
 def _save_setting(out_dir: Path, out: SettingOutput, cfg: EvalConfig) -> Path:
     """settings/<setting>.json: what a resumed run needs to keep this setting as it is."""
-    from vorl_trl.evaluation.aggregate import _atomic_write
-
     doc = {
         "config": _identity(cfg),
         "row": out.row,
         "entry": out.entry,
         "records": [str(Path(p).relative_to(out_dir)) for p in out.records],
     }
-    return _atomic_write(out_dir / SETTINGS_DIR / f"{out.setting.setting}.json", _to_json(doc))
+    return files.atomic_write(out_dir / SETTINGS_DIR / f"{out.setting.setting}.json", _to_json(doc))
 
 
 def _load_done(out_dir: Path, names: list[str], cfgs: list[EvalConfig]) -> dict[str, SettingOutput]:
     """The settings an earlier run of `out_dir` finished, by name; ConfigError for one whose
     config differs from this run's or whose file cannot be read."""
-    from vorl_trl.evaluation.aggregate import Setting
-
     done = {}
     for name, cfg in zip(names, cfgs, strict=True):
         path = out_dir / SETTINGS_DIR / f"{name}.json"
@@ -377,8 +374,6 @@ def _load_done(out_dir: Path, names: list[str], cfgs: list[EvalConfig]) -> dict[
 
 
 def _write_partial(out_dir: Path, outputs: list[SettingOutput]) -> None:
-    from vorl_trl.evaluation.aggregate import write_results_csv
-
     write_results_csv(out_dir / PARTIAL_RESULTS, [o.row for o in outputs])
 
 
@@ -388,19 +383,6 @@ def _animate(out_dir: Path, outputs: list[SettingOutput], count: int) -> None:
     for out in outputs:
         for path in out.records[:count]:
             animate_episode(path, path.with_suffix(".gif"))
-
-
-def coverage_matrix(episodes: list[dict[str, Any]], length: int | None = None) -> np.ndarray:
-    """[runs, T] coverage of each episode at t = 0..T-1, an ended episode held at its last value
-    (T = the longest episode + 1 unless given)."""
-    curves = [np.asarray(e["coverage"], dtype=np.float64) for e in episodes]
-    T = length or max(len(c) for c in curves)
-    out = np.empty((len(curves), T))
-    for i, c in enumerate(curves):
-        n = min(len(c), T)
-        out[i, :n] = c[:n]
-        out[i, n:] = c[n - 1]
-    return out
 
 
 def write_tensorboard(log_dir: Path, outputs: list[SettingOutput]) -> Path:

@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy import stats
 
+from vorl_trl.evaluation.aggregate import coverage_matrix
 from vorl_trl.evaluation.tables import METRICS, Metric, RunSetting, load_run
 
 
@@ -110,8 +111,6 @@ def plot_curves(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -
 
 def new_coverage(episodes: list[dict[str, Any]]) -> np.ndarray:
     """[runs, T] normalised new coverage (c_t - c_0) / (1 - c_0), ended episodes held."""
-    from vorl_trl.evaluation.experiment import coverage_matrix
-
     cov = coverage_matrix(episodes)
     c0 = cov[:, :1]
     return (cov - c0) / np.maximum(1.0 - c0, 1e-12)

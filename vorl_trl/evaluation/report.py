@@ -18,7 +18,8 @@ from pathlib import Path
 
 import yaml
 
-from vorl_trl.evaluation.aggregate import RESULTS_COLUMNS, _atomic_write
+from vorl_trl.evaluation.aggregate import RESULTS_COLUMNS
+from vorl_trl.evaluation.files import atomic_write
 
 SUMMARY_COLUMNS = ("job", "status", "overrides", *RESULTS_COLUMNS)
 JOBS_FILE = "jobs.json"  # a sweep's jobs and their overrides
@@ -112,6 +113,6 @@ def write_summary(sweep_dir: str | Path) -> tuple[Path, Path, list[dict[str, str
     writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    csv_path = _atomic_write(root / "summary.csv", buf.getvalue())
-    md_path = _atomic_write(root / "summary.md", summary_markdown(rows, str(root)))
+    csv_path = atomic_write(root / "summary.csv", buf.getvalue())
+    md_path = atomic_write(root / "summary.md", summary_markdown(rows, str(root)))
     return csv_path, md_path, rows

@@ -17,8 +17,9 @@ from typing import Any
 import torch
 
 from vorl_trl import __version__
-from vorl_trl.env.config import ConfigError, resolve_device
+from vorl_trl.env.config import resolve_device
 from vorl_trl.env.world import World
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.aggregate import (
     CI_METHOD,
     Setting,
@@ -68,25 +69,14 @@ def setting_of(cfg: EvalConfig, world: World) -> Setting:
 _LOAD_ERRORS = (OSError, EOFError, KeyError, ValueError, RuntimeError, pickle.UnpicklingError)
 
 
-_FILE_LOCALS = ("f", "path", "checkpoint", "ckpt_path", "file")
 _UNREADABLE = "not a readable torch checkpoint (corrupt, or another kind of file)"
 
 
 def _loaded_file(err: BaseException) -> str | None:
-    """The file being read when `err` was raised: its `filename`, else the innermost frame's
-    local `f`/`path`/`checkpoint`/... naming a file (torch.load's `f`, a loader's `path`)."""
+    """The file being read when `err` was raised, as the error names it (an OSError's
+    `filename`; the loaders' CorruptFile and ValueError messages name their file themselves)."""
     name = getattr(err, "filename", None)
-    if name:
-        return str(name)
-    tb, found = err.__traceback__, None
-    while tb is not None:
-        local = tb.tb_frame.f_locals
-        for key in _FILE_LOCALS:
-            value = local.get(key)
-            if isinstance(value, (str, Path)) and Path(value).suffix:
-                found = str(value)
-        tb = tb.tb_next
-    return found
+    return str(name) if name else None
 
 
 def _what(err: BaseException) -> str:
@@ -263,21 +253,3 @@ def write_version(out_dir: str | Path) -> None:
     (Path(out_dir) / "version.txt").write_text(
         f"vorl-trl {__version__}\ntorch {torch.__version__}\n"
     )
-
-
-def write_outputs(
-    out_dir: Path, setting: Setting, result: RolloutResult, cfg: EvalConfig
-) -> dict[str, Any]:
-    """Write records, metrics.json, results.csv and version.txt of one setting; its row."""
-    out = summarize_setting(cfg, setting, result, Path(out_dir))
-    write_run(out_dir, [out])
-    return out.row
-
-
-def evaluate(cfg: EvalConfig, out_dir: str | Path) -> dict[str, Any]:
-    """Validate, roll out the `cfg.runs` worlds as one batch, write the files (GIFs and
-    TensorBoard scalars too when cfg asks); the results row."""
-    from vorl_trl.evaluation.config import ExperimentConfig
-    from vorl_trl.evaluation.experiment import SettingSpec, run_experiment
-
-    return run_experiment(ExperimentConfig(), [SettingSpec()], [cfg], out_dir)[0].row

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from vorl_trl import __version__
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 
 DASH = "–"
 
@@ -240,11 +240,11 @@ def latex(exp: dict[str, Any], settings: list[RunSetting]) -> str:
 
 def render_tables(run_dir: str | Path) -> list[Path]:
     """Write `table.md` and `table.tex` of an experiment run dir; their paths."""
-    from vorl_trl.evaluation.aggregate import _atomic_write
+    from vorl_trl.evaluation.files import atomic_write
 
     run_dir = Path(run_dir)
     exp, settings = load_run(run_dir)
     return [
-        _atomic_write(run_dir / "table.md", markdown(exp, settings)),
-        _atomic_write(run_dir / "table.tex", latex(exp, settings)),
+        atomic_write(run_dir / "table.md", markdown(exp, settings)),
+        atomic_write(run_dir / "table.tex", latex(exp, settings)),
     ]

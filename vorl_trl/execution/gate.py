@@ -1,5 +1,9 @@
 """Execution fidelity: the logistic gate, hysteresis and online self-supervised adaptation
-(paper eq. 7-12, SPEC section 4). Pure tensor functions, batched [B, N, ...]."""
+(paper section IV-C and IV-D, SPEC section 4). Pure tensor functions, batched [B, N, ...].
+
+Equations are cited by the paper's LaTeX labels: eq:gate, eq:hyst_counter, eq:switch_state,
+eq:surrogate_score, eq:pseudo_label, the BCE loss (unlabelled, between eq:pseudo_label and
+eq:gate_update_w) and eq:gate_update_w / eq:gate_update_b."""
 
 from __future__ import annotations
 
@@ -23,7 +27,7 @@ class GateConfig:
     name: str = "cold_static"
     init: str = "cold"  # cold (w = 0, b = 0) | warm (fitted checkpoint)
     checkpoint: str | None = None  # warm start file; None = the one shipped with the package
-    online: bool = False  # online adaptation (eq. 9-12)
+    online: bool = False  # online adaptation (eq:surrogate_score ... eq:gate_update_b)
     # paper: 1{Q >= 0} for every window | branch_aware: see `pseudo_label` | comparative: is the
     # branch that ran better than the other branch's running score (`comparative_label`)
     labelling: str = "paper"
@@ -51,14 +55,14 @@ class GateConfig:
 
 
 def gate_probability(z: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Eq. 6 of section IV-C: p = sigmoid(w^T z + b). z [B, N, 8], w [B, N, 8], b [B, N] -> [B, N]."""
+    """eq:gate: p = sigmoid(w^T z + b). z [B, N, 8], w [B, N, 8], b [B, N] -> [B, N]."""
     return torch.sigmoid((w * z).sum(-1) + b)
 
 
 def hysteresis_counters(
     p: torch.Tensor, c_high: torch.Tensor, c_low: torch.Tensor, tau_high: float, tau_low: float
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Eq. 7: consecutive-step counters c^H = 1{p >= tau_H}(c^H + 1), c^L = 1{p <= tau_L}(c^L + 1)."""
+    """eq:hyst_counter: consecutive-step counters c^H = 1{p >= tau_H}(c^H + 1), c^L = 1{p <= tau_L}(c^L + 1)."""
     c_high = torch.where(p >= tau_high, c_high + 1, 0)
     c_low = torch.where(p <= tau_low, c_low + 1, 0)
     return c_high, c_low
@@ -67,7 +71,7 @@ def hysteresis_counters(
 def switch_state(
     s: torch.Tensor, c_high: torch.Tensor, c_low: torch.Tensor, dwell: int
 ) -> torch.Tensor:
-    """Eq. 8: s [B, N] bool (True = planner) flips only after `dwell` consistent steps."""
+    """eq:switch_state: s [B, N] bool (True = planner) flips only after `dwell` consistent steps."""
     to_planner = ~s & (c_high >= dwell)
     to_reactive = s & (c_low >= dwell)
     return (s | to_planner) & ~to_reactive
@@ -80,7 +84,7 @@ def surrogate_score(
     stall: torch.Tensor,
     cfg: GateConfig,
 ) -> torch.Tensor:
-    """Eq. 9: Q = w_cov dcov + w_dist ddist - w_risk risk - w_stall stall, each summed over the
+    """eq:surrogate_score: Q = w_cov dcov + w_dist ddist - w_risk risk - w_stall stall, each summed over the
     last W steps. All [B, N]."""
     return cfg.w_cov * d_cov + cfg.w_dist * d_dist - cfg.w_risk * risk - cfg.w_stall * stall
 
@@ -88,7 +92,7 @@ def surrogate_score(
 def pseudo_label(
     q: torch.Tensor, planner_share: torch.Tensor | None = None, branch_aware: bool = False
 ) -> torch.Tensor:
-    """Eq. 10: y = 1{Q >= 0} [B, N]; the paper labels every window, whichever branch ran.
+    """eq:pseudo_label: y = 1{Q >= 0} [B, N]; the paper labels every window, whichever branch ran.
 
     branch_aware: the outcome credits the branch that ran (planner_share [B, N], the share of
     the window's steps on the planner). A window run mostly by the planner keeps y = 1{Q >= 0};
@@ -133,7 +137,8 @@ def online_update(
     margin: float,
     on: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Eq. 11-12: one SGD step on the L2-regularised BCE where |Q| >= m (or where `on`).
+    """eq:gate_update_w, eq:gate_update_b: one SGD step on the L2-regularised BCE where
+    |Q| >= m (or where `on`).
 
     w [B, N, F], b [B, N], z [B, N, F], p, y, q [B, N], on [B, N] bool."""
     on = (q.abs() >= margin).float() if on is None else on.float()
@@ -144,7 +149,7 @@ def online_update(
 
 
 def bce_loss(z: torch.Tensor, y: torch.Tensor, w: torch.Tensor, b: torch.Tensor, l2: float) -> torch.Tensor:
-    """Mean regularised BCE of eq. 10-11 for one shared (w [8], b []) over pairs z [M, 8], y [M]."""
+    """Mean regularised BCE (the paper's loss L_{i,t}, labels of eq:pseudo_label) for one shared (w [8], b []) over pairs z [M, 8], y [M]."""
     logits = z @ w + b
     bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, y)
     return bce + 0.5 * l2 * (w * w).sum()
@@ -219,7 +224,8 @@ def feature_names(cfg: GateConfig) -> tuple[str, ...]:
 def check_gate_config(cfg: GateConfig) -> None:
     """ConfigError (one line naming the field and its value) on a gate constant out of range;
     every float field is checked to be finite."""
-    from vorl_trl.env.config import ConfigError, check_finite, check_range
+    from vorl_trl.env.config import check_finite, check_range
+    from vorl_trl.errors import ConfigError
 
     check_finite(cfg, "gate.")
     for name in ("tau_high", "tau_low"):

@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vorl_trl.env.config import ConfigError
 from vorl_trl.env.dynamics import OCCUPIED
 from vorl_trl.env.world import World
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.mats_lp_kernels import (
     backup,
     goal_fields,

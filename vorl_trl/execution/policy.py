@@ -89,7 +89,7 @@ class PolicyConfig:
         return sides
 
     def validate(self) -> PolicyConfig:
-        from vorl_trl.env.config import ConfigError
+        from vorl_trl.errors import ConfigError
 
         if len(self.strides) != len(self.conv_channels) or any(s < 1 for s in self.strides):
             raise ConfigError(
@@ -275,8 +275,13 @@ def load_policy(path: str | Path | None = None, device: str | torch.device = "cp
     ckpt = load_verified(path, map_location=device)
     if "policy" not in ckpt or "policy_config" not in ckpt:
         raise CorruptFile(f"checkpoint {path} is no policy checkpoint (no 'policy' entry)")
-    net = EpomPolicy(policy_config_from_dict(ckpt["policy_config"])).to(device)
-    net.load_state_dict(ckpt["policy"])
+    try:
+        net = EpomPolicy(policy_config_from_dict(ckpt["policy_config"])).to(device)
+        net.load_state_dict(ckpt["policy"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as err:  # a config or weights that do not fit
+        lines = [ln.strip() for ln in str(err).strip().splitlines() if ln.strip()] or [type(err).__name__]
+        what = f"{lines[0]} {lines[1][:200]}" if lines[0].endswith(":") and len(lines) > 1 else lines[0]
+        raise CorruptFile(f"checkpoint {path}: {what} ({type(err).__name__})") from err
     return net.eval()
 
 

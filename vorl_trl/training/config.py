@@ -11,11 +11,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from vorl_trl.env.config import ConfigError, EnvConfig, check_finite, check_range, resolve_device
+from vorl_trl.env.config import EnvConfig, check_finite, check_range, resolve_device
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, policy_config_from_dict
-
-# SPEC section 6: evaluation seeds start at 10 000; training seeds stay below.
-EVAL_SEED = 10_000
+from vorl_trl.seeds import EVAL_SEED, TRAIN_EVAL_SEED, TRAIN_SEED
 
 
 def training_env() -> EnvConfig:
@@ -75,13 +74,13 @@ class ShapingConfig:
 
 
 @dataclass
-class EvalConfig:
+class TrainEvalConfig:
     """Periodic deterministic rollouts on fresh training-distribution worlds (seed < 10 000)."""
 
     every_frames: int = 2_000_000  # 0: only at the end
     num_envs: int = 4
     max_steps: int | None = None  # None: full episodes (T_max)
-    seed: int = 5_000
+    seed: int = TRAIN_EVAL_SEED
 
 
 PROGRESS_BAR = {"auto": None, "true": True, "always": True, "false": False, "never": False}
@@ -125,10 +124,10 @@ class TrainConfig:
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
+    eval: TrainEvalConfig = field(default_factory=TrainEvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
-    seed: int = 0
+    seed: int = TRAIN_SEED
     device: str = "cpu"
     # torch and numba threads. 1 by default: on a small shared CPU, 2 threads stall at every
     # parallel op whenever another process holds a core (measured ~10x slower under load).

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib
-import importlib.util
 from typing import Any
 
 import torch
 from torchrl.data import Unbounded
 from torchrl.envs import Compose, EnvBase, RewardSum, StepCounter, TensorDictPrimer, TransformedEnv
 
+from vorl_trl.allocation import ALLOCATORS
 from vorl_trl.env import ExplorationEnv, GoalProvider, NearestFrontierGoals
-from vorl_trl.env.config import ConfigError, EnvConfig
+from vorl_trl.env.config import EnvConfig
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.policy import PolicyConfig
 from vorl_trl.training.transforms import REWARD, ExplorationShaping
 
@@ -25,13 +25,10 @@ def make_goal_provider(option: Any, env_cfg: EnvConfig) -> GoalProvider:
     name = "nearest" if option is None else option.name
     if name == "nearest":
         return NearestFrontierGoals(env_cfg.reassign_every)
-    registry: dict = {}
-    if importlib.util.find_spec("vorl_trl.allocation") is not None:
-        registry = getattr(importlib.import_module("vorl_trl.allocation"), "ALLOCATORS", {})
-    cls = registry.get(name)
+    cls = ALLOCATORS.get(name)
     if cls is None:
         raise ConfigError(
-            f"allocator={name!r} is not registered; known: {sorted(['nearest', *registry])}"
+            f"allocator={name!r} is not registered; known: {sorted(['nearest', *ALLOCATORS])}"
         )
     if hasattr(cls, "from_config"):
         return cls.from_config(option, reassign_every=env_cfg.reassign_every)

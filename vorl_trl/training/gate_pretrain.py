@@ -21,9 +21,7 @@ from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
 from vorl_trl.execution.gate import GateConfig, feature_names, fit_gate, save_gate
 from vorl_trl.execution.hybrid import HybridExecutor
-
-# Gate-fitting seeds are disjoint from PPO training (0 ...) and evaluation (10 000 ...).
-PRETRAIN_SEED = 5000
+from vorl_trl.seeds import PRETRAIN_SEED
 
 
 @dataclass
@@ -46,12 +44,12 @@ class PretrainGateConfig:
     def validate(self) -> PretrainGateConfig:
         """Raise ConfigError (one line naming the field and its value) on a bad field."""
         from vorl_trl.env.config import (
-            ConfigError,
             check_finite,
             check_range,
             check_seed,
             resolve_device,
         )
+        from vorl_trl.errors import ConfigError
         from vorl_trl.execution.gate import check_gate_config
 
         check_finite(self)

@@ -26,8 +26,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from vorl_trl.env.config import ConfigError
 from vorl_trl.env.world import World
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.policy import (
     GOAL_VEC,
     MASK,
@@ -138,7 +138,7 @@ def grow_input_channels(ckpt: dict, net: EpomPolicy, params: list[torch.Tensor])
 
 # ---------------------------------------------------------------------- evaluation
 @torch.no_grad()
-def evaluate(cfg: TrainConfig, net: EpomPolicy, world_offset: int = 0) -> dict[str, float]:
+def evaluate_policy(cfg: TrainConfig, net: EpomPolicy, world_offset: int = 0) -> dict[str, float]:
     """Deterministic rollouts (argmax) of `eval.num_envs` fresh training-distribution worlds,
     the evaluator's loop (act -> step -> reassign); SPEC section 2 metrics averaged."""
     world = World(
@@ -388,7 +388,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         done = frames >= cfg.collector.total_frames
         if done or (cfg.eval.every_frames and frames >= next_eval):
             t_eval0 = time.perf_counter()
-            row.update(evaluate(cfg, net, world_offset=iteration * cfg.eval.num_envs))
+            row.update(evaluate_policy(cfg, net, world_offset=iteration * cfg.eval.num_envs))
             row["time/eval_s"] = time.perf_counter() - t_eval0
             next_eval = _next_multiple(frames, cfg.eval.every_frames)
         history.append(row)

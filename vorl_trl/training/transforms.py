@@ -14,8 +14,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import Transform
 
 from vorl_trl.env import ExplorationEnv
-from vorl_trl.env.config import ConfigError
 from vorl_trl.env.dynamics import FREE
+from vorl_trl.errors import ConfigError
 from vorl_trl.planning.astar import goal_distances
 from vorl_trl.planning.distance import UNREACHABLE
 
