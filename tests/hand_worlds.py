@@ -52,8 +52,6 @@ def hand_world(
 class Stay(RandomExecutor):
     """A reactive branch that always stays (scripted tests of the hybrid and the probe)."""
 
-    name = "stay-test"
-
     def act(self, world):
         out = super().act(world)
         out.actions.zero_()

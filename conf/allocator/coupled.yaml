@@ -1,14 +1,5 @@
 # Eq. 4-6 with the robot's live fidelity p (paper IV-B): Voronoi cells, Phi = u - lambda(p) d - rho(p) r.
+# Its values: the defaults of CoupledAllocatorConfig (vorl_trl/allocation/allocators.py); any field can be overridden.
 defaults:
   - coupled_schema
   - _self_
-
-repulsion_radius: 3  # R_u (paper)
-sigma_x: 2.0         # range of the teammate-position term of eq. 5 (cells)
-sigma_g: 2.0         # range of the teammate-goal term of eq. 5 (cells)
-beta: 1.0            # goal term / position term
-lambda0: 4.0         # distance weight at p = 1
-lambda1: 4.0         # added distance weight at p = 0
-rho0: 1.0            # repulsion weight at p = 1
-rho1: 2.0            # added repulsion weight at p = 0
-approach_unreachable: true   # robots cut off from F_t go re-observe dynamic-obstacle marks

@@ -1,6 +1,5 @@
 # Each robot takes its BFS-nearest frontier (Yamauchi), uncoordinated (SPEC 3).
+# Its values: the defaults of GreedyAllocatorConfig (vorl_trl/allocation/allocators.py); any field can be overridden.
 defaults:
   - greedy_schema
   - _self_
-
-approach_unreachable: true   # robots cut off from F_t go re-observe dynamic-obstacle marks

@@ -1,10 +1,5 @@
 # Table I small setting: 40x40, 30 % static, 4 robots, 8 dynamic obstacles, T_max 320.
-# Typed by vorl_trl.env.EnvConfig; every field can be overridden (env.size=80, env.p_occ=0.2, ...).
+# Its values: the defaults of EnvConfig (vorl_trl/env/config.py); any field can be overridden.
 defaults:
-  - env_schema
+  - default_schema
   - _self_
-
-size: 40
-robots: 4
-dynamic_obstacles: 8
-p_occ: 0.30

@@ -1,10 +1,5 @@
 # Factory scene (SPEC 6): the built-in warehouse layout, 4 robots, 2 patrolling pedestrians.
+# Its values: the defaults of FactoryEnv (vorl_trl/env/config.py); any field can be overridden.
 defaults:
-  - env_schema
+  - factory_schema
   - _self_
-
-map: factory
-size: 40
-robots: 4
-dynamic_obstacles: 2
-pattern: patrol

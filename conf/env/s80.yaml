@@ -1,9 +1,5 @@
 # Table I large setting: 80x80, 30 % static, 16 robots, 16 dynamic obstacles, T_max 480.
+# Its values: the defaults of S80Env (vorl_trl/env/config.py); any field can be overridden.
 defaults:
-  - env_schema
+  - s80_schema
   - _self_
-
-size: 80
-robots: 16
-dynamic_obstacles: 16
-p_occ: 0.30

@@ -1,9 +1,5 @@
 # A tiny world for smoke tests: 12x12, 2 robots, 2 dynamic obstacles, 40 steps.
+# Its values: the defaults of TinyEnv (vorl_trl/env/config.py); any field can be overridden.
 defaults:
-  - env_schema
+  - tiny_schema
   - _self_
-
-size: 12
-robots: 2
-dynamic_obstacles: 2
-max_steps: 40

@@ -1,7 +1,5 @@
 # The planner branch alone (SPEC 4): BFS shortest path on the known-free cells of M_t to the goal.
+# Its values: the defaults of AstarExecutorConfig (vorl_trl/planning/astar.py); any field can be overridden.
 defaults:
   - astar_schema
   - _self_
-
-avoid_robots: false  # also block teammates within R_s of the robot
-priority: true       # a robot aiming at the cell a lower-index teammate aims at waits

@@ -1,6 +1,5 @@
 # The reactive policy alone (VORL-RL): argmax of the masked logits of the PPO policy.
+# Its values: the defaults of RlExecutorConfig (vorl_trl/execution/rl_executor.py); any field can be overridden.
 defaults:
   - rl_schema
   - _self_
-
-checkpoint: null      # a vorl-train checkpoint; null = the one shipped in vorl_trl/assets

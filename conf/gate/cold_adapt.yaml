@@ -1,9 +1,5 @@
 # Gate initialisation cold, online adaptation true (Table II of the paper).
+# Its values: the defaults of ColdAdaptGate (vorl_trl/execution/gate.py); any field can be overridden.
 defaults:
-  - gate_schema
+  - cold_adapt_schema
   - _self_
-
-name: cold_adapt
-init: cold
-online: true
-features: vorl     # the gate's feature set (features.FEATURE_SETS); paper = the SPEC's 8

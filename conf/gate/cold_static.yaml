@@ -1,9 +1,5 @@
 # Gate initialisation cold, online adaptation false (Table II of the paper).
+# Its values: the defaults of ColdStaticGate (vorl_trl/execution/gate.py); any field can be overridden.
 defaults:
-  - gate_schema
+  - cold_static_schema
   - _self_
-
-name: cold_static
-init: cold
-online: false
-features: vorl     # the gate's feature set (features.FEATURE_SETS); paper = the SPEC's 8

@@ -1,10 +1,5 @@
 # Gate initialisation warm, online adaptation true (Table II of the paper).
+# Its values: the defaults of WarmAdaptGate (vorl_trl/execution/gate.py); any field can be overridden.
 defaults:
-  - gate_schema
+  - warm_adapt_schema
   - _self_
-
-name: warm_adapt
-init: warm
-online: true
-features: vorl     # the gate's feature set (features.FEATURE_SETS); paper = the SPEC's 8
-prior: 1.5         # added to the warm gate's bias: a prior for the planner (README: the gate's features)

@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from vorl_trl.allocation import (
-    ALLOCATOR_CONFIGS,
     ALLOCATORS,
     AuctionAllocator,
     AuctionAllocatorConfig,
@@ -40,13 +39,13 @@ def assign_all(alloc, world):
 
 
 def test_registry__names_classes_and_configs_agree():
-    assert sorted(ALLOCATORS) == sorted(NAMES)
-    for name, cls in ALLOCATORS.items():
-        assert issubclass(cls, GoalProvider)
-        assert cls.name == name and ALLOCATOR_CONFIGS[name]().name == name
+    assert ALLOCATORS.names() == sorted([*NAMES, "nearest"])
+    for name in NAMES:
+        cls, config = ALLOCATORS.cls(name), ALLOCATORS.config(name)
+        assert issubclass(cls, GoalProvider) and config().name == name
         assert cls.__name__.lower() == name.replace("_", "") + "allocator"
-        built = cls.from_config(ALLOCATOR_CONFIGS[name](), reassign_every=7, seed=0)
-        assert built.reassign_every == 7
+        built = ALLOCATORS.build(config(), reassign_every=7, seed=0)
+        assert type(built) is cls and built.reassign_every == 7 and type(cls().cfg) is config
 
 
 # ---------------------------------------------------------------- hungarian
@@ -168,13 +167,13 @@ def test_frontier_clusters__match_scipy_per_world():
 def test_single_frontier__every_robot_shares_it(name):
     rows = ["#######", "#.....?", "#.....#", "#######"]
     world = hand_world(rows, [(1, 1), (2, 2), (2, 4)])
-    assert assign_all(ALLOCATORS[name](), world) == [[1, 5]] * 3
+    assert assign_all(ALLOCATORS.cls(name)(), world) == [[1, 5]] * 3
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_single_robot__gets_a_reachable_frontier(name):
     world = hand_world(CORRIDOR, [(1, 3)])
-    assert assign_all(ALLOCATORS[name](), world) == [[1, 1]]
+    assert assign_all(ALLOCATORS.cls(name)(), world) == [[1, 1]]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -182,10 +181,10 @@ def test_unreachable__no_goal_and_only_due_robots_change(name):
     rows = ["#########", "?...#...?", "#########"]  # each robot reaches one frontier only
     world = hand_world(rows, [(1, 2), (1, 6)], goals=[(1, 1), (-1, -1)])
     need = torch.tensor([[False, True]])  # robot 0 is not due: assign leaves it out
-    new = ALLOCATORS[name]().assign(world, need, torch.ones(1, 2))
+    new = ALLOCATORS.cls(name)().assign(world, need, torch.ones(1, 2))
     assert new[0].tolist() == [[-1, -1], [1, 7]]
     enclosed = hand_world(["#####", "#.#.?", "#####"], [(1, 1)])
-    assert assign_all(ALLOCATORS[name](), enclosed) == [[-1, -1]]
+    assert assign_all(ALLOCATORS.cls(name)(), enclosed) == [[-1, -1]]
 
 
 def test_update__reassigns_only_due_robots():
@@ -244,7 +243,7 @@ def test_observe_dynamic_marks__window_takes_what_is_seen_now():
 def test_batched__equals_one_world_at_a_time(name):
     cfg = EnvConfig(size=16, robots=3, dynamic_obstacles=0)
     world = World(cfg, 4, seed=5)
-    alloc = ALLOCATORS[name]()
+    alloc = ALLOCATORS.cls(name)()
     need = torch.ones(4, 3, dtype=torch.bool)
     fid = torch.rand(4, 3, generator=torch.Generator().manual_seed(0))
     batched = alloc.assign(world, need, fid)

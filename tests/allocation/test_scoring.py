@@ -284,11 +284,12 @@ def test_coupled_allocator__equals_the_dense_reference(seed):
     from vorl_trl.planning.astar import AstarExecutor
 
     world = World(EnvConfig(size=24, robots=5, dynamic_obstacles=4), 6, seed=seed)
+    from vorl_trl.execution.loop import run_step
+
     goals, ex = NearestFrontierGoals(), AstarExecutor()
-    goals.update(world)
     for _ in range(8):  # a mid-episode map with previous goals and robots near each other
-        world.step(ex.act(world).actions)
-        goals.update(world)
+        run_step(world, goals, ex)
+    goals.update(world)
     gen = torch.Generator().manual_seed(seed)
     need = torch.rand(6, 5, generator=gen) < 0.7
     p = torch.rand(6, 5, generator=gen)

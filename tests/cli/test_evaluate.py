@@ -19,7 +19,7 @@ from vorl_trl.cli import evaluate as cli
 from vorl_trl.env import EnvConfig
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation import RESULTS_COLUMNS, EvalConfig, prepare, read_episode
-from vorl_trl.evaluation.components import allocator_registry, executor_registry
+from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS
 
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
@@ -139,8 +139,8 @@ def test_config__every_group_option_composes_into_a_valid_typed_config(group, op
     typed = OmegaConf.to_object(cfg)
     assert isinstance(typed, EvalConfig) and isinstance(typed.env, EnvConfig)
     typed.validate()
-    assert typed.executor.name in executor_registry()
-    assert typed.allocator.name in allocator_registry()
+    assert typed.executor.name in EXECUTORS
+    assert typed.allocator.name in ALLOCATORS
     if group != "env":
         assert getattr(typed, group).name == option  # yaml name <-> registry key
 

@@ -10,20 +10,18 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 from cli_main import run_main
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from vorl_trl.cli import evaluate as cli
 from vorl_trl.cli import report as report_cli
-from vorl_trl.evaluation.components import allocator_registry, executor_registry
+from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS
 from vorl_trl.evaluation.experiment import check_experiment, expand
 from vorl_trl.evaluation.tables import load_reference, paper_row
 
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
-ASSETS = REPO / "vorl_trl" / "assets"
 SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=8", "progress=false"]
 # The end-to-end runs keep every method, map and allocator but only the two extreme values of
 # the long numeric axes (the test budget on 2 busy cores; the expansion test counts them all).
@@ -50,21 +48,17 @@ def _main(monkeypatch, capsys, *argv: str) -> tuple[int, str, str]:
 
 
 def _preset_settings(name: str):
+    """The typed config of `+experiment=name` (a preset that does not compose fails the test)."""
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        try:
-            cfg = compose("eval", overrides=[f"+experiment={name}"])
-        except Exception as err:  # a group option the preset's defaults name is missing
-            return None, str(err).splitlines()[0]
-    return OmegaConf.to_object(cfg), None
+        cfg = compose("eval", overrides=[f"+experiment={name}"])
+    return OmegaConf.to_object(cfg)
 
 
 def _missing_for(name: str) -> str | None:
-    """Why preset `name` cannot run in this checkout (an executor or allocator not registered
-    yet), None when every option it needs exists."""
-    cfg, err = _preset_settings(name)
-    if cfg is None:
-        return err
-    registries = {"executor": executor_registry(), "allocator": allocator_registry()}
+    """An executor or allocator that preset `name` selects but that has no YAML or is not
+    registered; None when every option it needs exists."""
+    cfg = _preset_settings(name)
+    registries = {"executor": EXECUTORS, "allocator": ALLOCATORS}
     wanted = {("executor", cfg.executor.name), ("allocator", cfg.allocator.name)}
     for spec in expand(cfg.experiment):
         for ov in spec.overrides:
@@ -75,27 +69,6 @@ def _missing_for(name: str) -> str | None:
         if not (CONF / group / f"{option}.yaml").is_file() or option not in registries[group]:
             return f"{group}={option} is not available yet"
     return None
-
-
-@pytest.fixture
-def shipped_or_stand_in_checkpoints(monkeypatch, tmp_path):
-    """The shipped policy and warm gate when they exist; else an untrained policy and a zero
-    gate in their place (the presets' plumbing is under test here, not the numbers)."""
-    from dataclasses import asdict
-
-    policy = pytest.importorskip("vorl_trl.execution.policy")
-    hybrid = pytest.importorskip("vorl_trl.execution.hybrid")
-    gate = pytest.importorskip("vorl_trl.execution.gate")
-    if not (ASSETS / "rl_policy.pt").is_file():
-        path = tmp_path / "rl_policy.pt"
-        config = policy.PolicyConfig()
-        net = policy.EpomPolicy(config)
-        torch.save({"policy_config": asdict(config), "policy": net.state_dict()}, path)
-        monkeypatch.setattr(policy, "default_checkpoint", lambda: path)
-    if not (ASSETS / "gate_warm.pt").is_file():
-        path = tmp_path / "gate_warm.pt"
-        gate.save_gate(path, torch.zeros(8), torch.tensor(0.0), {"stand_in": True})
-        monkeypatch.setattr(hybrid, "WARM_GATE", path)
 
 
 def _rows(path: Path) -> list[dict[str, str]]:
@@ -124,9 +97,8 @@ def test_experiment__smoke_preset_writes_rows_tables_plots_and_configs(
 
 @pytest.mark.parametrize("name", list(PRESETS))
 def test_experiment__preset_expands_to_its_settings_and_finds_the_papers_rows(name):
-    cfg, err = _preset_settings(name)
-    if cfg is None:
-        pytest.skip(f"+experiment={name}: {err}")
+    cfg = _preset_settings(name)
+    assert _missing_for(name) is None
     check_experiment(cfg.experiment)
     specs = expand(cfg.experiment)
     assert len(specs) == PRESETS[name][0]
@@ -136,12 +108,7 @@ def test_experiment__preset_expands_to_its_settings_and_finds_the_papers_rows(na
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
-def test_experiment__preset_runs_end_to_end_on_small_worlds(
-    monkeypatch, capsys, tmp_path, name, shipped_or_stand_in_checkpoints
-):
-    missing = _missing_for(name)
-    if missing:
-        pytest.skip(f"+experiment={name}: {missing}")
+def test_experiment__preset_runs_end_to_end_on_small_worlds(monkeypatch, capsys, tmp_path, name):
     settings, files, paper = PRESETS[name]
     select, settings = SELECT.get(name, (None, settings))
     select = [select] if select else []
@@ -164,7 +131,7 @@ def test_experiment__preset_runs_end_to_end_on_small_worlds(
 def test_experiment__table1_baseline_alone(monkeypatch, capsys, tmp_path):
     """`experiment.select=[MATS-LP]` keeps the MATS-LP rows alone (8), and a run of them works
     (here one map's D=8 row with few expansion rounds)."""
-    cfg, _ = _preset_settings("table1")
+    cfg = _preset_settings("table1")
     cfg.experiment.select = ["MATS-LP"]
     specs = expand(cfg.experiment)
     assert len(specs) == 8 and {s.labels["method"] for s in specs} == {"MATS-LP"}
@@ -201,8 +168,6 @@ def test_experiment__select_of_an_unknown_level_fails_listing_the_levels(monkeyp
 def test_evaluate__missing_or_corrupt_checkpoint_names_the_file(
     monkeypatch, capsys, tmp_path, content
 ):
-    if "rl" not in executor_registry() or not (CONF / "executor" / "rl.yaml").is_file():
-        pytest.skip("executor=rl is not available yet")
     ckpt = tmp_path / "policy.pt"
     if content is not None:
         ckpt.write_bytes(content)

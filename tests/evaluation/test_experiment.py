@@ -174,12 +174,16 @@ def test_run_experiment__writes_rows_tables_and_plots_with_the_paper_beside(tmp_
     assert {"eval/sr", "eval/el_all", "eval/coverage"} <= set(acc.Tags()["scalars"])
 
 
-def test_run_experiment__settings_that_collide_fail_before_any_rollout(tmp_path):
+def test_run_experiment__settings_that_collide_fail_before_any_rollout(tmp_path, monkeypatch):
+    from vorl_trl.evaluation import experiment
+
+    rolled = []
+    monkeypatch.setattr(experiment, "run_setting", lambda cfg, *a, **k: rolled.append(cfg))
     exp = ExperimentConfig(name="dup", axes=[AxisConfig("a", [LevelConfig("x"), LevelConfig("y")])])
-    cfgs = _tiny_cfgs(1) * 2
+    cfgs = [_tiny_cfgs(1)[0], _tiny_cfgs(1)[0]]  # two levels, one world: one setting name
     with pytest.raises(ConfigError, match="are the same setting"):
-        run_experiment(exp, expand(exp), cfgs, tmp_path)
-    assert not (tmp_path / "results.csv").exists() and not (tmp_path / "metrics.json").exists()
+        run_experiment(exp, expand(exp), cfgs, tmp_path / "run")
+    assert rolled == [] and not any((tmp_path / "run").rglob("*"))  # no rollout, no file
 
 
 def test_coverage__ended_episodes_hold_their_last_value_and_normalise_from_zero():

@@ -19,8 +19,6 @@ def _world(runs: int = 3, seed: int = 10_000, **over) -> World:
 class ScriptedBranches(RandomExecutor):
     """Random actions, branch taken from a fixed per-step script (the same for every robot)."""
 
-    name = "scripted"
-
     def __init__(self, script: list[int], seed: int = 0):
         super().__init__(seed)
         self.script, self.calls = script, 0

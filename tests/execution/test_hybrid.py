@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from hand_worlds import Stay
+from hand_worlds import Stay, hand_world
 
 from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
 from vorl_trl.execution.algorithm import initial_state, push, recovery_trigger
@@ -16,6 +16,7 @@ from vorl_trl.execution.hybrid import (
     RuleExecutor,
     RuleExecutorConfig,
 )
+from vorl_trl.execution.loop import run_step
 from vorl_trl.planning.astar import AstarExecutor
 from vorl_trl.planning.distance import UNREACHABLE
 from vorl_trl.planning.executor import PLANNER, REACTIVE, RECOVERY, RandomExecutor
@@ -69,17 +70,14 @@ def test_features__unknown_ratio_off_grid_cells_ignored():
 
 
 def run(world: World, executor, steps: int | None = None):
-    """The rollout order: fidelity -> goals -> act -> step -> observe. Returns actions, branches."""
+    """The rollout's steps (`run_step`: fidelity -> goals -> act -> step -> observe) until the
+    worlds are done or `steps`; returns the actions and branches, stacked [T, B, N]."""
     provider = NearestFrontierGoals(5)
     executor.reset(world)
     acts, branches = [], []
     n = 0
     while not world.done.all() and (steps is None or n < steps):
-        p = executor.fidelity(world) if hasattr(executor, "fidelity") else None
-        provider.update(world, p)
-        out = executor.act(world)
-        info = world.step(out.actions)
-        executor.observe(world, out, info)
+        out = run_step(world, provider, executor).out
         acts.append(out.actions)
         branches.append(out.branch)
         n += 1
@@ -137,6 +135,16 @@ def test_rule__planner_with_reactive_fallback():
     rule = RuleExecutor(RuleExecutorConfig(), RandomExecutor(0))
     _, branch = run(World(cfg, 2, seed=1), rule)
     assert ((branch == PLANNER) | (branch == REACTIVE)).all() and (branch == PLANNER).any()
+    # robot 0's goal is walled off (no path: the reactive branch, here a policy that stays),
+    # robot 1's is the cell to its right (the planner moves it right)
+    world = hand_world(["..#..", "....."], [(0, 0), (1, 0)], [(0, 4), (1, 1)])
+    world.static[0, 1, 2] = True  # the wall is real: nobody sees through it
+    world.known[0, 1, 2] = 2
+    world.refresh()
+    rule = RuleExecutor(RuleExecutorConfig(), Stay(0))
+    rule.reset(world)
+    out = rule.act(world)
+    assert out.branch.tolist() == [[REACTIVE, PLANNER]] and out.actions.tolist() == [[0, 4]]
 
 
 def test_hybrid__bad_config_fails_clearly():

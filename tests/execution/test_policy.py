@@ -19,6 +19,9 @@ from vorl_trl.execution.policy import (
 from vorl_trl.execution.rl_executor import RlExecutor
 from vorl_trl.planning.executor import EXECUTORS, REACTIVE
 
+# the 7x7 window (R_obs = R_s = 3) and small convolutions these tests were written for
+SMALL = {"obs_radius": 3, "conv_channels": [8, 16], "conv_strides": []}
+
 
 def _random_inputs(B: int, N: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
@@ -31,7 +34,7 @@ def _random_inputs(B: int, N: int, seed: int = 0):
 
 def _biased_net(gru: bool = False) -> EpomPolicy:
     """A net whose unmasked choice would often be an infeasible move (large logit biases)."""
-    net = EpomPolicy(PolicyConfig(gru=gru))
+    net = EpomPolicy(PolicyConfig(**SMALL, gru=gru))
     with torch.no_grad():
         net.policy_head.bias.copy_(torch.tensor([-5.0, 5.0, 4.0, 3.0, 2.0]))
     return net
@@ -65,7 +68,7 @@ def test_policy__config_rejects_too_many_convolutions():
     from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="conv_channels"):
-        EpomPolicy(PolicyConfig(conv_channels=[4, 4, 4, 4]))
+        EpomPolicy(PolicyConfig(**SMALL | {"conv_channels": [4, 4, 4, 4]}))
 
 
 def test_policy__stride_two_first_convolution_keeps_the_window_centred():
@@ -94,7 +97,7 @@ def test_policy__stride_two_first_convolution_keeps_the_window_centred():
 def test_rl_executor__observation_matches_env():
     env = make_env(size=16, robots=4, dynamic_obstacles=3, batch_size=3, seed=2, obs_extras=True)
     td = env.reset()
-    executor = RlExecutor(net=EpomPolicy(PolicyConfig()))
+    executor = RlExecutor(net=EpomPolicy(PolicyConfig(**SMALL)))
     for _ in range(6):
         window, goal_vec, mask = executor.observation(env.world)
         assert torch.equal(window, td["agents", "observation"])
@@ -113,7 +116,7 @@ def test_rl_executor__loads_a_checkpoint_and_acts_feasibly(tmp_path, gru):
     for a, b in zip(net.state_dict().values(), loaded.state_dict().values(), strict=True):
         assert torch.equal(a, b)
     world = World(EnvConfig(size=12, robots=3, dynamic_obstacles=2), 2, seed=1)
-    executor = EXECUTORS["rl"](checkpoint=str(path))
+    executor = EXECUTORS.cls("rl")(checkpoint=str(path))
     executor.reset(world)
     for _ in range(5):
         out = executor.act(world)
@@ -123,7 +126,7 @@ def test_rl_executor__loads_a_checkpoint_and_acts_feasibly(tmp_path, gru):
 
 
 def test_policy__checkpoint_without_goal_distance_key_reads_five_channels(tmp_path):
-    cfg = PolicyConfig(goal_distance=False, visited=False)
+    cfg = PolicyConfig(**SMALL, goal_distance=False, visited=False)
     net = EpomPolicy(cfg)
     new = ("goal_distance", "visited")
     legacy = {k: v for k, v in policy_config_dict(cfg).items() if k not in new}

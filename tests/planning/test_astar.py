@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
+from vorl_trl.execution.loop import advance, decide
 from vorl_trl.planning import UNREACHABLE, bfs_reference
 from vorl_trl.planning.astar import (
     AstarExecutor,
@@ -30,7 +31,7 @@ MAZE = [
 
 
 def test_registry__astar_is_registered():
-    assert EXECUTORS["astar"] is AstarExecutor
+    assert EXECUTORS.cls("astar") is AstarExecutor
 
 
 def test_executor__follows_a_shortest_path_to_the_goal():
@@ -157,13 +158,11 @@ def test_plan_step__done_worlds_do_nothing():
 def test_executor__random_worlds_moves_are_feasible(avoid):
     world = World(EnvConfig(size=20, robots=4, dynamic_obstacles=4), 3, seed=1)
     alloc, ex = NearestFrontierGoals(), AstarExecutor(avoid_robots=avoid)
-    alloc.update(world)
     for _ in range(30):
-        out = ex.act(world)
+        out = decide(world, alloc, ex)
         mask = world.action_mask().gather(2, out.actions.unsqueeze(2)).squeeze(2)
         assert mask.all()
-        world.step(out.actions)
-        alloc.update(world)
+        advance(world, ex, out)
 
 
 def test_stale_marks__passable_out_of_view_blocked_in_view():
@@ -179,7 +178,7 @@ def test_stale_marks__passable_out_of_view_blocked_in_view():
         assert ok.item() is out_of_view_ok
         assert dist.item() == (7 if out_of_view_ok else UNREACHABLE)
         # the allocator's reachability is the planner's: the frontier (1, 7) behind the mark
-        alloc = ALLOCATORS["greedy"](ALLOCATORS["greedy"].config_class(approach_unreachable=False))
+        alloc = ALLOCATORS.cls("greedy")(ALLOCATORS.config("greedy")(approach_unreachable=False))
         w.goals.fill_(-1)
         goals = alloc.update(w)
         assert goals[0, 0].tolist() == ([1, 7] if out_of_view_ok else [-1, -1])

@@ -24,9 +24,13 @@ from vorl_trl.training.config import (
 from vorl_trl.training.envs import make_train_env
 from vorl_trl.training.ppo import load_checkpoint, train
 
+# the 7x7 window (R_obs = R_s = 3) and small convolutions these tests were written for
+SMALL = {"obs_radius": 3, "conv_channels": [8, 16], "conv_strides": []}
+
 
 def tiny_config(total_frames: int = 128, **more) -> TrainConfig:
     """4 worlds x 2 robots x 16 steps = 128 agent-frames per iteration."""
+    more.setdefault("policy", PolicyConfig(**SMALL))
     return TrainConfig(
         env=EnvConfig(
             size=10, robots=2, dynamic_obstacles=1, p_occ=0.15, p_occ_max=0.3, max_steps=24
@@ -91,7 +95,7 @@ def test_train__resume_grows_a_new_input_channel_with_zero_weights(tmp_path):
     from vorl_trl.execution.policy import PolicyConfig
 
     old_dir = tmp_path / "old"
-    train(tiny_config(128, policy=PolicyConfig(visited=False)), old_dir)
+    train(tiny_config(128, policy=PolicyConfig(**SMALL, visited=False)), old_dir)
     old = load_checkpoint(old_dir / "checkpoints" / "last.pt")
     assert old["policy"]["trunk.conv.0.weight"].shape[1] == 6
     cfg = tiny_config(256, resume=str(old_dir / "checkpoints" / "last.pt"))
@@ -200,7 +204,7 @@ def test_train_env__redraws_worlds_explored_at_reset():
     # 6 robots on a crowded 6x6 map see the whole free component at t = 0 in most draws
     cfg = EnvConfig(size=6, robots=6, dynamic_obstacles=0, p_occ=0.4)
     assert ExplorationEnv(cfg, 8, seed=0).world.done.any()  # the situation exists
-    env = make_train_env(cfg, PolicyConfig(), None, 0.05, 8, 0)
+    env = make_train_env(cfg, PolicyConfig(**SMALL), None, 0.05, 8, 0)
     td = env.reset()
     assert env.world is env.base_env.world
     assert not td["done"].any() and not env.world.done.any()
@@ -214,7 +218,7 @@ def collect_tiny(gru: bool, frames: int):
     from vorl_trl.execution.policy import PolicyConfig, make_actor_critic
     from vorl_trl.training.envs import make_train_env
 
-    pc = PolicyConfig(gru=gru)
+    pc = PolicyConfig(**SMALL, gru=gru)
     env = make_train_env(
         EnvConfig(size=10, robots=2, dynamic_obstacles=1, max_steps=6), pc, None, 0.05, 3, 0
     )

@@ -1,5 +1,6 @@
 """Frontier allocation (paper section IV-B, SPEC section 3): frontiers, utility/repulsion and the
-coupled score, and the allocators behind the GoalProvider interface (registry `ALLOCATORS`)."""
+coupled score, and the allocators behind the GoalProvider interface: importing this package
+registers them in `ALLOCATORS` (`vorl_trl.env.goals`, beside `nearest`)."""
 
 from __future__ import annotations
 
@@ -17,20 +18,11 @@ from vorl_trl.allocation.allocators import (
     VoronoiAllocator,
     VoronoiAllocatorConfig,
 )
-from vorl_trl.allocation.base import ALLOCATORS, FrontierAllocator, Round, register_allocator
-
-ALLOCATOR_CONFIGS: dict[str, type] = {
-    "greedy": GreedyAllocatorConfig,
-    "hungarian": HungarianAllocatorConfig,
-    "auction": AuctionAllocatorConfig,
-    "explore_lite": ExploreLiteAllocatorConfig,
-    "voronoi": VoronoiAllocatorConfig,
-    "coupled": CoupledAllocatorConfig,
-}
+from vorl_trl.allocation.base import FrontierAllocator, Round
+from vorl_trl.env.goals import ALLOCATORS
 
 __all__ = [
     "ALLOCATORS",
-    "ALLOCATOR_CONFIGS",
     "AuctionAllocator",
     "AuctionAllocatorConfig",
     "CoupledAllocator",
@@ -45,5 +37,4 @@ __all__ = [
     "Round",
     "VoronoiAllocator",
     "VoronoiAllocatorConfig",
-    "register_allocator",
 ]

@@ -13,11 +13,11 @@ import torch
 from scipy.optimize import linear_sum_assignment
 
 from vorl_trl.allocation.base import (
+    ALLOCATORS,
     AllocatorConfig,
     FrontierAllocator,
     Round,
     nearest_index,
-    register_allocator,
 )
 from vorl_trl.allocation.distances import frontier_distances, voronoi_distances, window_distances
 from vorl_trl.allocation.frontiers import frontier_clusters
@@ -39,17 +39,19 @@ _INT_MAX = torch.iinfo(torch.int64).max
 # --------------------------------------------------------------------------- greedy
 
 
+@ALLOCATORS.register
 @dataclass
 class GreedyAllocatorConfig(AllocatorConfig):
     """`allocator=greedy`: each robot takes its BFS-nearest frontier (Yamauchi), uncoordinated."""
 
     name: str = "greedy"
 
+    @staticmethod
+    def associated_class() -> type:
+        return GreedyAllocator
 
-@register_allocator
+
 class GreedyAllocator(FrontierAllocator):
-    name = "greedy"
-    config_class = GreedyAllocatorConfig
     nearest_only = True
 
     def choose(self, rnd: Round) -> torch.Tensor:
@@ -59,6 +61,7 @@ class GreedyAllocator(FrontierAllocator):
 # --------------------------------------------------------------------------- hungarian
 
 
+@ALLOCATORS.register
 @dataclass
 class HungarianAllocatorConfig(AllocatorConfig):
     """`allocator=hungarian`: min-cost one-to-one matching of the due robots to the frontiers not
@@ -68,6 +71,10 @@ class HungarianAllocatorConfig(AllocatorConfig):
 
     name: str = "hungarian"
     utility_weight: float = 1.0  # steps one unknown cell in the sensing window is worth
+
+    @staticmethod
+    def associated_class() -> type:
+        return HungarianAllocator
 
 
 def hungarian_assign(cost: np.ndarray, feasible: np.ndarray) -> np.ndarray:
@@ -88,11 +95,7 @@ def hungarian_assign(cost: np.ndarray, feasible: np.ndarray) -> np.ndarray:
     return out
 
 
-@register_allocator
 class HungarianAllocator(FrontierAllocator):
-    name = "hungarian"
-    config_class = HungarianAllocatorConfig
-
     def choose(self, rnd: Round) -> torch.Tensor:
         world, need, fr = rnd.world, rnd.need, rnd.fr
         u = utility(world.known, fr.cells, world.cfg.sense_radius)  # [B, F]
@@ -118,6 +121,7 @@ class HungarianAllocator(FrontierAllocator):
 # --------------------------------------------------------------------------- auction
 
 
+@ALLOCATORS.register
 @dataclass
 class AuctionAllocatorConfig(AllocatorConfig):
     """`allocator=auction`: sequential single-item auction. Each round every due robot still
@@ -131,6 +135,10 @@ class AuctionAllocatorConfig(AllocatorConfig):
     utility_weight: float = 1.0  # steps one unknown cell in the sensing window is worth
     discount_radius: int | None = None  # radius of the discount windows; None: R_s, < 0: none
 
+    @staticmethod
+    def associated_class() -> type:
+        return AuctionAllocator
+
 
 def window_overlap(cells: torch.Tensor, won: torch.Tensor, radius: int) -> torch.Tensor:
     """Share of the Chebyshev-`radius` window of each cell [B, F, 2] covered by the window of
@@ -140,11 +148,7 @@ def window_overlap(cells: torch.Tensor, won: torch.Tensor, radius: int) -> torch
     return ((S - gap).clamp_min(0).prod(-1).float()) / (S * S)
 
 
-@register_allocator
 class AuctionAllocator(FrontierAllocator):
-    name = "auction"
-    config_class = AuctionAllocatorConfig
-
     def choose(self, rnd: Round) -> torch.Tensor:
         world, need, fr = rnd.world, rnd.need, rnd.fr
         B, N, F = rnd.d.shape
@@ -190,6 +194,7 @@ class AuctionAllocator(FrontierAllocator):
 # --------------------------------------------------------------------------- explore_lite
 
 
+@ALLOCATORS.register
 @dataclass
 class ExploreLiteAllocatorConfig(AllocatorConfig):
     """`allocator=explore_lite`: m-explore's rule, each robot on its own. Frontier cells are
@@ -203,12 +208,12 @@ class ExploreLiteAllocatorConfig(AllocatorConfig):
     gain_scale: float = 1.0
     min_frontier_size: int = 1  # cells
 
+    @staticmethod
+    def associated_class() -> type:
+        return ExploreLiteAllocator
 
-@register_allocator
+
 class ExploreLiteAllocator(FrontierAllocator):
-    name = "explore_lite"
-    config_class = ExploreLiteAllocatorConfig
-
     def choose(self, rnd: Round) -> torch.Tensor:
         world, fr = rnd.world, rnd.fr
         B, N, F = rnd.d.shape
@@ -247,6 +252,7 @@ class ExploreLiteAllocator(FrontierAllocator):
 # --------------------------------------------------------------------------- voronoi / coupled
 
 
+@ALLOCATORS.register
 @dataclass
 class CoupledAllocatorConfig(AllocatorConfig):
     """`allocator=coupled`: eq. 4 with the robot's live fidelity p_{i,t}. Each robot's candidates
@@ -266,18 +272,24 @@ class CoupledAllocatorConfig(AllocatorConfig):
     rho0: float = 1.0  # repulsion weight at p = 1
     rho1: float = 2.0  # added repulsion weight at p = 0
 
+    @staticmethod
+    def associated_class() -> type:
+        return CoupledAllocator
 
+
+@ALLOCATORS.register
 @dataclass
 class VoronoiAllocatorConfig(CoupledAllocatorConfig):
     """`allocator=voronoi`: eq. 4 with p fixed at 1 (no fidelity coupling: lambda0, rho0)."""
 
     name: str = "voronoi"
 
+    @staticmethod
+    def associated_class() -> type:
+        return VoronoiAllocator
 
-@register_allocator
+
 class CoupledAllocator(FrontierAllocator):
-    name = "coupled"
-    config_class = CoupledAllocatorConfig
     uses_fidelity = True
 
     def sources(self, world: World, need: torch.Tensor) -> None:
@@ -329,8 +341,5 @@ class CoupledAllocator(FrontierAllocator):
         return index
 
 
-@register_allocator
 class VoronoiAllocator(CoupledAllocator):
-    name = "voronoi"
-    config_class = VoronoiAllocatorConfig
     uses_fidelity = False

@@ -6,8 +6,9 @@ robot due), and hands both to the allocator's `choose`. The reassignment schedul
 Delta_as steps, and at once on reaching the goal, having none, or the goal leaving F_t) is the
 base class's `GoalProvider.due`.
 
-Registry: `ALLOCATORS["<name>"]` <-> class `<Name>Allocator` <-> `conf/allocator/<name>.yaml`,
-typed by the dataclass `<Name>AllocatorConfig` (field `name` = the registry key).
+Registry: `ALLOCATORS` (`vorl_trl.env.goals`, a `vorl_trl.registry.Registry`): the dataclass
+`<Name>AllocatorConfig` (field `name` = the registry key, `associated_class()` = `<Name>Allocator`)
+<-> `conf/allocator/<name>.yaml`.
 """
 
 from __future__ import annotations
@@ -20,19 +21,9 @@ import torch
 from vorl_trl.allocation.distances import frontier_distances
 from vorl_trl.allocation.frontiers import Frontiers, cells_at, frontier_cells
 from vorl_trl.env.dynamics import UNKNOWN, flat_index, window_cells
-from vorl_trl.env.goals import GoalProvider
+from vorl_trl.env.goals import ALLOCATORS, GoalProvider
 from vorl_trl.env.world import World
 from vorl_trl.planning.distance import UNREACHABLE, distance_fields
-
-ALLOCATORS: dict[str, type[FrontierAllocator]] = {}
-
-
-def register_allocator(cls: type[FrontierAllocator]) -> type[FrontierAllocator]:
-    """Class decorator: ALLOCATORS[cls.name] = cls."""
-    if not cls.name:
-        raise ValueError(f"{cls.__name__} needs a class attribute `name`")
-    ALLOCATORS[cls.name] = cls
-    return cls
 
 
 @dataclass
@@ -74,13 +65,11 @@ class Round:
 class FrontierAllocator(GoalProvider):
     """Base of the allocators: builds the round, subclasses implement `choose`."""
 
-    name: ClassVar[str] = ""
-    config_class: ClassVar[type] = AllocatorConfig
     nearest_only: ClassVar[bool] = False  # only the nearest frontiers' distances are needed
 
     def __init__(self, cfg: Any = None, reassign_every: int = 10):
         super().__init__(reassign_every)
-        self.cfg = cfg if cfg is not None else self.config_class()
+        self.cfg = cfg if cfg is not None else ALLOCATORS.config_of(type(self))()
         self.dyn_marks: torch.Tensor | None = None  # [B, H, W] bool, see `observe_dynamic_marks`
         self.approaching: torch.Tensor | None = None  # [B, N] bool: holds an `approach_goals` goal
 

@@ -6,11 +6,13 @@ import numpy as np
 import torch
 
 from vorl_trl.planning.distance import _HAS_NUMBA, UNREACHABLE, distance_fields
+from vorl_trl.timing import timed
 
 if _HAS_NUMBA:
     import numba
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def frontier_distances(
     free: torch.Tensor,
     sources: torch.Tensor,
@@ -60,6 +62,7 @@ def frontier_distances(
     return torch.where(fvalid.unsqueeze(1), d, UNREACHABLE)
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def voronoi_distances(
     free: torch.Tensor,
     sources: torch.Tensor,

@@ -26,6 +26,7 @@ from vorl_trl import __version__
 from vorl_trl.cli import USER_OMP_WAIT_POLICY
 from vorl_trl.env import make_env
 from vorl_trl.errors import ConfigError
+from vorl_trl.evaluation.benchmarks import bench_allocation
 
 
 def random_feasible(mask: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
@@ -112,112 +113,6 @@ def bench_pogema(python: str, size: int, robots: int, seconds: float) -> dict:
         capture_output=True, text=True, check=True,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-class _BfsClock:
-    """Seconds spent in the BFS entry points that the allocators and the planner call, found by
-    name in their modules and wrapped for the bench only (nested calls count once)."""
-
-    NAMES = ("frontier_distances", "voronoi_distances", "distance_fields", "goal_distances")
-
-    def __init__(self) -> None:
-        import sys
-
-        self.seconds, self._depth, self._saved = 0.0, 0, []
-        for mod_name, mod in list(sys.modules.items()):
-            if mod is None or not mod_name.startswith(("vorl_trl.allocation", "vorl_trl.planning.astar")):
-                continue
-            for name in self.NAMES:
-                fn = getattr(mod, name, None)
-                if callable(fn):
-                    self._saved.append((mod, name, fn))
-                    setattr(mod, name, self._timed(fn))
-
-    def _timed(self, fn):
-        def wrapper(*args, **kwargs):
-            self._depth += 1
-            tic = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                self._depth -= 1
-                if self._depth == 0:
-                    self.seconds += time.perf_counter() - tic
-
-        return wrapper
-
-    def restore(self) -> None:
-        for mod, name, fn in self._saved:
-            setattr(mod, name, fn)
-
-
-def bench_allocation(size: int, robots: int, dynamic: int, batch: int, allocator: str,
-                     warmup: int, repeats: int, device: str, seed: int = 0) -> dict:
-    """Median wall ms of one reassignment round (every robot due) of `allocator` and of one
-    A* planner step, on the maps reached after `warmup` steps of allocator + planner, each split
-    into the BFS searches and the rest."""
-    from vorl_trl.allocation import ALLOCATORS
-    from vorl_trl.env import EnvConfig, World
-    from vorl_trl.planning.astar import AstarExecutor
-
-    if allocator not in ALLOCATORS:
-        raise ConfigError(f"--allocator {allocator!r} is not one of {sorted(ALLOCATORS)}")
-    cfg = EnvConfig(size=size, robots=robots, dynamic_obstacles=dynamic)
-    world = World(cfg, batch, seed=seed, device=device)
-    provider = ALLOCATORS[allocator](reassign_every=cfg.reassign_every)
-    executor = AstarExecutor()
-    provider.update(world)
-    due = []
-    for _ in range(warmup):  # also compiles the kernels
-        out = executor.act(world)
-        world.step(out.actions)
-        due.append(provider.due(world).float().mean().item())
-        provider.update(world, out.fidelity)
-    sync = torch.cuda.synchronize if world.device.type == "cuda" else (lambda: None)
-    need = ~world.done.unsqueeze(1).expand(world.B, world.N)
-    fidelity = torch.ones(world.B, world.N, device=world.device)
-
-    def median_ms(fn) -> tuple[float, float]:
-        """(total, BFS) ms of the run with the median total."""
-        fn()
-        clock = _BfsClock()
-        runs = []
-        try:
-            for _ in range(repeats):
-                clock.seconds = 0.0
-                sync()
-                tic = time.perf_counter()
-                fn()
-                sync()
-                runs.append((time.perf_counter() - tic, clock.seconds))
-        finally:
-            clock.restore()
-        total, bfs = sorted(runs)[len(runs) // 2]
-        return round(1000 * total, 3), round(1000 * bfs, 3)
-
-    round_ms, round_bfs = median_ms(lambda: provider.assign(world, need, fidelity))
-    plan_ms, plan_bfs = median_ms(lambda: executor.act(world))
-    return {
-        "mode": "allocation",
-        "allocator": allocator,
-        "size": size,
-        "robots": robots,
-        "dynamic": dynamic,
-        "batch": batch,
-        "device": str(world.device),
-        "warmup_steps": warmup,
-        "frontiers_per_world": round(world.frontier.flatten(1).sum(1).float().mean().item(), 1),
-        "due_fraction": round(sum(due) / max(len(due), 1), 3),  # robots due per step, warm-up mean
-        "round_ms": round_ms,
-        "round_bfs_ms": round_bfs,
-        "round_rest_ms": round(round_ms - round_bfs, 3),
-        "plan_ms": plan_ms,
-        "plan_bfs_ms": plan_bfs,
-        "plan_rest_ms": round(plan_ms - plan_bfs, 3),
-        "torch_threads": torch.get_num_threads(),
-        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", ""),
-        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
-    }
 
 
 def bench_train(iterations: int, overrides: list[str]) -> dict:

@@ -1,14 +1,15 @@
 """Hydra ConfigStore registration of the typed config schemas (the only Hydra-aware config code).
 
 Every config group's YAML starts with `defaults: [<option>_schema, _self_]`, which types it by the
-dataclass stored here under the same group: a misspelt key fails at start-up, and the CLI lists
-the valid ones. To add an option `<name>` to the `executor` or `allocator` group:
+dataclass stored here under the same group, generated from the group's registry (`REGISTRIES`):
+a misspelt key fails at start-up, and the CLI lists the valid ones. To add an option `<name>` to
+a group (`executor`, `allocator`, `gate`, `policy`, `env`):
 
-1. write the dataclass (field `name: str = "<name>"` plus the constructor's parameters) next to
-   its implementation, and add it to `GROUP_SCHEMAS` below;
-2. register the class under `<name>` (`EXECUTORS` via `register_executor`, or `ALLOCATORS` of
-   `vorl_trl.allocation`);
-3. drop `conf/<group>/<name>.yaml` starting with `defaults: [<name>_schema, _self_]`.
+1. write its config dataclass next to the implementation (field `name: str = "<name>"`, the
+   constructor's parameters with their defaults, `associated_class()` returning the class) and
+   decorate it with the group's registry (`@EXECUTORS.register`, `@ALLOCATORS.register`, ...);
+2. drop `conf/<group>/<name>.yaml`: `defaults: [<name>_schema, _self_]`, then only the values
+   where the option differs from its dataclass (tests/test_registry.py checks all three agree).
 """
 
 from __future__ import annotations
@@ -26,17 +27,13 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
 from vorl_trl import __version__
-from vorl_trl.allocation import ALLOCATOR_CONFIGS
 from vorl_trl.cli.rundir import initialize_conf
-from vorl_trl.env.config import EnvConfig
+from vorl_trl.env.config import ENVS
 from vorl_trl.errors import ConfigError
-from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
-from vorl_trl.execution.gate import GateConfig
-from vorl_trl.execution.hybrid import HybridExecutorConfig, RuleExecutorConfig
-from vorl_trl.execution.icbs import IcbsExecutorConfig
-from vorl_trl.execution.mats_lp import MatsLpExecutorConfig
-from vorl_trl.execution.rl_executor import RlExecutorConfig
-from vorl_trl.planning.astar import AstarExecutorConfig
+from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS
+from vorl_trl.evaluation.config import EvalConfig
+from vorl_trl.execution.gate import GATES
+from vorl_trl.execution.policy import POLICIES
 
 # The configs: the repository's conf/, installed as the package vorl_trl.conf (pyproject.toml).
 CONF_MODULE = "vorl_trl.conf"
@@ -123,22 +120,8 @@ def handle_version(prog: str, argv: list[str]) -> None:
         sys.exit(0)
 
 
-# group -> option name -> schema dataclass, stored as `<group>/<name>_schema`.
-GROUP_SCHEMAS: dict[str, dict[str, type]] = {
-    "executor": {
-        "random": RandomExecutorConfig,
-        "astar": AstarExecutorConfig,
-        "rl": RlExecutorConfig,
-        "hybrid": HybridExecutorConfig,
-        "rule": RuleExecutorConfig,
-        "icbs": IcbsExecutorConfig,
-        "mats_lp": MatsLpExecutorConfig,
-    },
-    "allocator": {
-        "nearest": NearestAllocatorConfig,
-        **ALLOCATOR_CONFIGS,  # greedy, hungarian, auction, explore_lite, voronoi, coupled
-    },
-}
+# One registry per config group; every option is stored as `<group>/<name>_schema`.
+REGISTRIES = (EXECUTORS, ALLOCATORS, GATES, POLICIES, ENVS)
 
 
 def register_configs() -> None:
@@ -149,11 +132,9 @@ def register_configs() -> None:
     if not OmegaConf.has_resolver("vorl_config_groups"):
         OmegaConf.register_new_resolver("vorl_config_groups", _format_groups)
     cs.store(name="eval_schema", node=EvalConfig)
-    cs.store(group="env", name="env_schema", node=EnvConfig)
-    cs.store(group="gate", name="gate_schema", node=GateConfig)
-    for group, options in GROUP_SCHEMAS.items():
-        for name, node in options.items():
-            cs.store(group=group, name=f"{name}_schema", node=node)
+    for registry in REGISTRIES:
+        for name, node in registry.items():
+            cs.store(group=registry.group, name=f"{name}_schema", node=node)
 
 
 # Hydra flags that take a value (so the next token is not an override) and flags after which

@@ -58,7 +58,6 @@ from vorl_trl.cli.config import (  # noqa: E402
     register_configs,
 )
 from vorl_trl.errors import ConfigError  # noqa: E402
-from vorl_trl.execution.policy import PolicyConfig  # noqa: E402
 from vorl_trl.training.config import TrainConfig, check_resume, resume_checkpoint  # noqa: E402
 
 PROG = "vorl-train"
@@ -70,7 +69,6 @@ def register_train_configs() -> None:
     register_configs()
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
-    cs.store(group="policy", name="epom_schema", node=PolicyConfig)
 
 
 register_train_configs()

@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
 from vorl_trl.env.layouts import LAYOUTS
 from vorl_trl.errors import ConfigError
+from vorl_trl.registry import Registry
 
 # SPEC section 1: episode budgets of the paper's maps; any other size gets 8 * max(H, W).
 _T_MAX = {40: 320, 80: 480, 64: 512}
@@ -80,15 +81,21 @@ class RewardConfig:
     collision: float = -0.1  # robot-dynamic-obstacle collision
 
 
+# The `env` group: EnvConfig (`env=default`) and the presets below it.
+ENVS = Registry("env")
+
+
+@ENVS.register
 @dataclass
 class EnvConfig:
-    """The world of SPEC section 1.
+    """The world of SPEC section 1; the defaults are Table I's small setting (`env=default`).
 
     `p_occ` is the static density; when `p_occ_max` is set, each world draws its density from
     U[p_occ, p_occ_max] (the training distribution). `map` is None (random), a built-in layout
     name (`factory`, `empty`) or a MovingAI `.map` file path.
     """
 
+    name: ClassVar[str] = "default"  # the preset's registry key (not a field)
     size: int = 40
     height: int | None = None  # defaults to size
     width: int | None = None  # defaults to size
@@ -217,6 +224,65 @@ class EnvConfig:
             if getattr(self, k) is not None
         ]
         return " ".join(parts)
+
+
+@ENVS.register
+@dataclass
+class S80Env(EnvConfig):
+    """`env=s80`: Table I large setting, 80x80, 30 % static, 16 robots, 16 dynamic obstacles."""
+
+    name: ClassVar[str] = "s80"
+    size: int = 80
+    robots: int = 16
+    dynamic_obstacles: int = 16
+
+
+@ENVS.register
+@dataclass
+class FactoryEnv(EnvConfig):
+    """`env=factory`: the factory scene (SPEC 6), the built-in warehouse layout, 4 robots, 2
+    patrolling pedestrians."""
+
+    name: ClassVar[str] = "factory"
+    map: str | None = "factory"
+    dynamic_obstacles: int = 2
+    pattern: str = "patrol"
+
+
+@ENVS.register
+@dataclass
+class TinyEnv(EnvConfig):
+    """`env=tiny`: a world for smoke tests, 12x12, 2 robots, 2 dynamic obstacles, 40 steps."""
+
+    name: ClassVar[str] = "tiny"
+    size: int = 12
+    robots: int = 2
+    dynamic_obstacles: int = 2
+    max_steps: int | None = 40
+
+
+@ENVS.register
+@dataclass
+class TrainEnv(EnvConfig):
+    """`env=train`: the training distribution (SPEC 5), 64x64, 64 robots, p_occ ~ U[0.15, 0.45]
+    per world, T_max 512; the reactive policy's 11x11 window."""
+
+    name: ClassVar[str] = "train"
+    size: int = 64
+    robots: int = 64
+    dynamic_obstacles: int = 32
+    p_occ: float = 0.15
+    p_occ_max: float | None = 0.45
+    obs_radius: int | None = 5  # EPOM's 11x11 window of the shared map (R_s stays 3)
+    # training only: a step without moving costs 1/5 of a cell of progress
+    reward: RewardConfig = field(default_factory=lambda: RewardConfig(no_move=-0.01))
+
+
+def env_preset(name: str) -> EnvConfig:
+    """The `env` option `name` as a plain EnvConfig: the default of a field typed EnvConfig,
+    which Hydra then lets any preset (a subclass) be merged into."""
+    preset = ENVS.config(name)()
+    return EnvConfig(**{f.name: getattr(preset, f.name) for f in fields(EnvConfig)})
 
 
 # The largest map side x side accepted (4096^2): the per-robot state is [B, N, H*W].

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from vorl_trl.env.dynamics import gather_cells, window_cells
 from vorl_trl.env.kernels import nearest_frontier_kernel
 from vorl_trl.env.world import World
+from vorl_trl.registry import Registry
 
 NO_GOAL = -1
+
+# The `allocator` group: `nearest` here, the frontier allocators in vorl_trl.allocation.
+ALLOCATORS = Registry("allocator")
 
 
 class GoalProvider:
@@ -53,6 +59,18 @@ class GoalProvider:
     def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
         """Goals [B, N, 2] for the robots where need [B, N] is True ((-1, -1) when none)."""
         raise NotImplementedError
+
+
+@ALLOCATORS.register
+@dataclass
+class NearestAllocatorConfig:
+    """`allocator=nearest`: `NearestFrontierGoals` (Manhattan-nearest frontier)."""
+
+    name: str = "nearest"
+
+    @staticmethod
+    def associated_class() -> type:
+        return NearestFrontierGoals
 
 
 class NearestFrontierGoals(GoalProvider):

@@ -11,12 +11,7 @@ from vorl_trl.evaluation.aggregate import (
     summarize,
     write_results_csv,
 )
-from vorl_trl.evaluation.components import (
-    allocator_registry,
-    build_allocator,
-    build_executor,
-    executor_registry,
-)
+from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS, build_allocator, build_executor
 from vorl_trl.evaluation.config import (
     EVAL_SEED,
     EvalConfig,
@@ -35,7 +30,9 @@ from vorl_trl.evaluation.rollout import RolloutResult, rollout
 from vorl_trl.evaluation.runner import prepare, setting_of
 
 __all__ = [
+    "ALLOCATORS",
     "CI_METHOD",
+    "EXECUTORS",
     "EVAL_SEED",
     "RECORD_SPEC",
     "RESULTS_COLUMNS",
@@ -45,14 +42,12 @@ __all__ = [
     "RolloutResult",
     "Setting",
     "aggregate",
-    "allocator_registry",
     "build_allocator",
     "build_executor",
     "check_record",
     "episode_metrics",
     "episode_path",
     "evaluate",
-    "executor_registry",
     "prepare",
     "read_episode",
     "rollout",

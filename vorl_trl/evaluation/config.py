@@ -4,10 +4,9 @@ These dataclasses are the schemas of the Hydra config (registered in `vorl_trl.c
 nothing here imports Hydra: the CLI turns its DictConfig into an `EvalConfig` with
 `OmegaConf.to_object` and the evaluation code only ever sees these objects.
 
-An option of the `executor` or `allocator` group is any dataclass with a `name` field whose
-default is its registry key (`EXECUTORS` of `vorl_trl.planning.executor`, `ALLOCATORS` of
-`vorl_trl.allocation`); its other fields are passed to the class's constructor as keyword
-arguments (see `vorl_trl.evaluation.components`).
+An option of the `executor` or `allocator` group is a config dataclass registered in
+`EXECUTORS` (`vorl_trl.planning.executor`) or `ALLOCATORS` (`vorl_trl.env.goals`): its `name` is
+the registry key and its `associated_class()` the class built from it (`vorl_trl.registry`).
 """
 
 from __future__ import annotations
@@ -15,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import vorl_trl.allocation  # noqa: F401 - registers the allocators that `executor`/`allocator` name
+import vorl_trl.execution  # noqa: F401 - registers the executors
 from vorl_trl.env.config import (
     EnvConfig,
     check_finite,
@@ -22,16 +23,11 @@ from vorl_trl.env.config import (
     check_seed,
     resolve_device,
 )
+from vorl_trl.env.goals import NearestAllocatorConfig
 from vorl_trl.errors import ConfigError
-from vorl_trl.execution.gate import GateConfig, check_gate_config
+from vorl_trl.execution.gate import GATES, GateConfig, check_gate_config, gate_presets
+from vorl_trl.planning.executor import EXECUTORS, RandomExecutorConfig
 from vorl_trl.seeds import EVAL_SEED
-
-GATE_PRESETS = {  # gate option -> (init, online)
-    "cold_static": ("cold", False),
-    "warm_static": ("warm", False),
-    "cold_adapt": ("cold", True),
-    "warm_adapt": ("warm", True),
-}
 
 # Ranges of the executor / allocator options' numeric fields, by field name (every float field
 # is also checked to be finite, whatever its name): name -> (lo, hi, lo_open).
@@ -43,20 +39,6 @@ OPTION_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "repulsion_radius": (0, None, False), "min_frontier_size": (1, None, False),
     "recovery_steps": (1, None, False), "oscillation_switches": (1, None, False),
 }  # fmt: skip
-
-
-@dataclass
-class RandomExecutorConfig:
-    """`executor=random`: uniform over the feasible actions S_{i,t}."""
-
-    name: str = "random"
-
-
-@dataclass
-class NearestAllocatorConfig:
-    """`allocator=nearest`: `vorl_trl.env.NearestFrontierGoals` (Manhattan-nearest frontier)."""
-
-    name: str = "nearest"
 
 
 @dataclass
@@ -152,7 +134,7 @@ class EvalConfig:
     # it; a dataclass default would pin the node to that class), the defaults when built in Python.
     executor: Any = None
     allocator: Any = None
-    gate: GateConfig = field(default_factory=lambda: GateConfig(name="auto"))
+    gate: GateConfig = field(default_factory=lambda: GateConfig(name="auto"))  # typed by the base: any preset merges
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
     def __post_init__(self) -> None:
@@ -205,9 +187,7 @@ class EvalConfig:
     def _resolve_gate(self) -> None:
         """`auto` -> warm_static (the frozen gate of every main comparison, SPEC 6) for a gated
         executor, none otherwise; a gate on an executor without one is an invalid combination."""
-        from vorl_trl.evaluation.components import executor_registry
-
-        cls = executor_registry().get(self.executor.name)
+        cls = EXECUTORS.cls(self.executor.name) if self.executor.name in EXECUTORS else None
         if self.env.stale_marks == "auto" and cls is not None:  # the executor's own reading
             self.env.stale_marks = getattr(cls, "stale_marks", "passable")
         gated = bool(getattr(cls, "gated", False))
@@ -217,16 +197,15 @@ class EvalConfig:
         if name == "none":
             if gated:
                 raise ConfigError(
-                    f"executor={self.executor.name} needs a gate: gate={'|'.join(GATE_PRESETS)}"
+                    f"executor={self.executor.name} needs a gate: gate={'|'.join(gate_presets())}"
                 )
         elif not gated:
             raise ConfigError(
                 f"gate={name} needs a gated executor (executor=hybrid); executor={self.executor.name} has no gate"
             )
-        elif name not in GATE_PRESETS:
-            raise ConfigError(f"unknown gate {name!r}: use {', '.join(GATE_PRESETS)} or none")
-        else:
-            init, online = GATE_PRESETS[name]
-            if self.gate.name == "auto":
-                self.gate.init, self.gate.online = init, online
+        elif name not in gate_presets():
+            raise ConfigError(f"unknown gate {name!r}: use {', '.join(gate_presets())} or none")
+        elif self.gate.name == "auto":  # the preset's init and online flags (its other fields not)
+            preset = GATES.config(name)()
+            self.gate.init, self.gate.online = preset.init, preset.online
         self.gate.name = name

@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
+from vorl_trl.execution.loop import advance, decide
 from vorl_trl.planning.executor import PLANNER, RECOVERY, Executor
 
 # Per-step arrays of an episode record and their dtypes (SPEC section 7).
@@ -70,9 +71,10 @@ def rollout(
 ) -> RolloutResult:
     """Run every world of a freshly reset `world` until it is done (at most world.T steps).
 
-    Per step (paper Algorithm 1): executor.fidelity -> goal_provider.update(p) -> executor.act
-    -> world.step -> executor.observe, all batched; the first `record` worlds' state is kept for
-    their episode records (goals[t] is the goal assigned at t).
+    Per step `vorl_trl.execution.loop` (paper Algorithm 1): executor.fidelity ->
+    goal_provider.update(p) -> executor.act -> world.step -> executor.observe, all batched; the
+    first `record` worlds' state is kept for their episode records (goals[t] is the goal
+    assigned at t).
     """
     start = time.perf_counter()
     B, N, dev = world.B, world.N, world.device
@@ -100,12 +102,10 @@ def rollout(
     running = bool(active.any())
     while running and len(step_wall) < world.T:
         tic = time.perf_counter()
-        goal_provider.update(world, executor.fidelity(world))
+        out = decide(world, goal_provider, executor)
         if k:
             states[-1]["goals"] = world.goals[:k].clone()  # [k, N, 2]
-        out = executor.act(world)
-        info = world.step(out.actions)
-        executor.observe(world, out, info)
+        info = advance(world, executor, out)
 
         live = active.unsqueeze(1)  # [B, 1]
         branch = out.branch.to(torch.int8)  # [B, N]

@@ -10,19 +10,27 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 
 from vorl_trl.execution.features import FEATURE_SETS, PAPER_FEATURES
+from vorl_trl.registry import Registry
 
 GATE_FEATURES = PAPER_FEATURES  # the SPEC's 8, in order (gate.features=paper)
+
+# The `gate` group: presets of GateConfig (no class of their own: the gated executor reads them).
+GATES = Registry("gate")
 
 
 @dataclass
 class GateConfig:
     """Constants of the gate (`gate` group). The paper gives none of these values; the defaults
-    are ours. `name` is the option: cold_static, warm_static, cold_adapt, warm_adapt; `auto`
-    (the evaluator's default) means warm_static for a gated executor and none otherwise."""
+    are ours. `name` is the option: the presets below (cold_static, warm_static, cold_adapt,
+    warm_adapt); `auto` (the evaluator's default) means warm_static for a gated executor and
+    none otherwise. A GateConfig built in Python is a cold static gate on the paper's features."""
+
+    makes_gate: ClassVar[bool] = True  # False for the options `none` and `auto`
 
     name: str = "cold_static"
     init: str = "cold"  # cold (w = 0, b = 0) | warm (fitted checkpoint)
@@ -52,6 +60,67 @@ class GateConfig:
     # added to the initial bias b0: a prior for the planner (a switch costs more than the
     # probe's few-step advantage shows; README: the gate's features); presets warm_*: 1.5
     prior: float = 0.0
+
+
+@GATES.register
+@dataclass
+class ColdStaticGate(GateConfig):
+    """`gate=cold_static`: w = 0, b = 0, no online adaptation (Table II of the paper)."""
+
+    name: str = "cold_static"
+    features: str = "vorl"
+
+
+@GATES.register
+@dataclass
+class WarmStaticGate(ColdStaticGate):
+    """`gate=warm_static`: the fitted warm start, frozen (every main comparison, SPEC 6)."""
+
+    name: str = "warm_static"
+    init: str = "warm"
+    prior: float = 1.5  # a prior for the planner (README: the gate's features)
+
+
+@GATES.register
+@dataclass
+class ColdAdaptGate(ColdStaticGate):
+    """`gate=cold_adapt`: cold_static with online adaptation (Table II of the paper)."""
+
+    name: str = "cold_adapt"
+    online: bool = True
+
+
+@GATES.register
+@dataclass
+class WarmAdaptGate(WarmStaticGate):
+    """`gate=warm_adapt`: warm_static with online adaptation (Table II of the paper)."""
+
+    name: str = "warm_adapt"
+    online: bool = True
+
+
+@GATES.register
+@dataclass
+class NoGate(GateConfig):
+    """`gate=none`: for executors without a gate (astar, rl, rule, random)."""
+
+    makes_gate: ClassVar[bool] = False
+    name: str = "none"
+
+
+@GATES.register
+@dataclass
+class AutoGate(GateConfig):
+    """`gate=auto`: warm_static's init and online flags for a gated executor (executor=hybrid),
+    none otherwise (`EvalConfig.validate` resolves it)."""
+
+    makes_gate: ClassVar[bool] = False
+    name: str = "auto"
+
+
+def gate_presets() -> list[str]:
+    """The `gate` options that make a gate (all but `none` and `auto`)."""
+    return [name for name, preset in GATES.items() if preset.makes_gate]
 
 
 def gate_probability(z: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -42,18 +42,19 @@ from vorl_trl.execution.gate import GateConfig, feature_names, gate_probability,
 from vorl_trl.planning.astar import moves_from_distances, plan_distances, plan_step, yield_to_lower
 from vorl_trl.planning.distance import UNREACHABLE
 from vorl_trl.planning.executor import (
+    EXECUTORS,
     PLANNER,
     REACTIVE,
     RECOVERY,
     ExecOutput,
     Executor,
-    register_executor,
 )
 
 WARM_GATE = Path(__file__).resolve().parent.parent / "assets" / "gate_warm.pt"
 RECOVERY_TRIGGERS = ("infeasible", "stall", "oscillation")
 
 
+@EXECUTORS.register
 @dataclass
 class HybridExecutorConfig:
     """`executor=hybrid`. Recovery constants are ours: the paper names the triggers only.
@@ -91,6 +92,10 @@ class HybridExecutorConfig:
             raise ValueError("executor.recovery_steps and executor.oscillation_switches must be >= 1")
         return self
 
+    @staticmethod
+    def associated_class() -> type:
+        return HybridExecutor
+
 
 def initial_gate(gate: GateConfig, names: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
     """(w0 [F], b0 []) of `gate`: frozen weights, cold zeros, or the warm checkpoint; b0 plus
@@ -108,12 +113,10 @@ def initial_gate(gate: GateConfig, names: tuple[str, ...]) -> tuple[torch.Tensor
     raise ValueError(f"gate.init must be 'cold' or 'warm', got {gate.init!r}")
 
 
-@register_executor
 class HybridExecutor(Executor):
     """Fidelity-gated switch between the planner and a reactive executor, with recovery and
     online adaptation of the per-robot gate (w_i, b_i)."""
 
-    name = "hybrid"
     gated = True  # takes the evaluator's `gate` group
 
     @classmethod
@@ -266,6 +269,7 @@ class HybridExecutor(Executor):
         return self.state.recoveries
 
 
+@EXECUTORS.register
 @dataclass
 class RuleExecutorConfig:
     """`executor=rule`: planner, reactive policy when the planner has no path ("Base"). With
@@ -279,13 +283,15 @@ class RuleExecutorConfig:
     gate_checkpoint: str | None = None  # None = the shipped warm gate of `features`
     features: str = "vorl"  # the warm gate's feature set (gate.features)
 
+    @staticmethod
+    def associated_class() -> type:
+        return RuleExecutor
 
-@register_executor
+
 class RuleExecutor(HybridExecutor):
     """The fixed rule of the ablation: planner, reactive when the planner has no path; no
     hysteresis, no recovery. Its p (warm gate, static) only feeds the allocator."""
 
-    name = "rule"
     gated = False
 
     @classmethod

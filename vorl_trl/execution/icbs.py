@@ -30,11 +30,12 @@ from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
 from vorl_trl.execution.icbs_kernels import SOLVED, solve_worlds
 from vorl_trl.planning.astar import plan_step, yield_to_lower
-from vorl_trl.planning.executor import PLANNER, REACTIVE, ExecOutput, Executor, register_executor
+from vorl_trl.planning.executor import EXECUTORS, PLANNER, REACTIVE, ExecOutput, Executor
 
 SEARCH = REACTIVE  # branch code of a move taken from the executor's own search (not the planner)
 
 
+@EXECUTORS.register
 @dataclass
 class IcbsExecutorConfig:
     """`executor=icbs`. merge_bound B = 5: MA-CBS and ICBS recommend a small B (1..10 on the
@@ -65,12 +66,13 @@ class IcbsExecutorConfig:
                 raise ConfigError(f"executor.{key} must be an integer in [{lo}, {hi}], got {value!r}")
         return self
 
+    @staticmethod
+    def associated_class() -> type:
+        return IcbsExecutor
 
-@register_executor
+
 class IcbsExecutor(Executor):
     """Windowed ICBS per world (compiled, worlds solved in parallel); planner fallback."""
-
-    name = "icbs"
 
     @classmethod
     def from_config(cls, option: IcbsExecutorConfig, **_) -> IcbsExecutor:

@@ -36,12 +36,13 @@ from vorl_trl.execution.mats_lp_kernels import (
     select,
 )
 from vorl_trl.execution.policy import EpomPolicy, load_policy
-from vorl_trl.planning.executor import REACTIVE, ExecOutput, Executor, register_executor
+from vorl_trl.planning.executor import EXECUTORS, REACTIVE, ExecOutput, Executor
 
 _PAD = 64  # network batches are padded to a multiple of this many rows
 _QUANTUM = 1e-4  # probabilities and values are rounded to this before the search reads them
 
 
+@EXECUTORS.register
 @dataclass
 class MatsLpExecutorConfig:
     """`executor=mats_lp`: the published parameters of MATS-LP (reference implementation's
@@ -78,12 +79,14 @@ class MatsLpExecutorConfig:
                 raise ConfigError(f"executor.{key} must be a finite number in {interval}, got {value!r}")
         return self
 
+    @staticmethod
+    def associated_class() -> type:
+        return MatsLpExecutor
 
-@register_executor
+
 class MatsLpExecutor(Executor):
     """One MCTS per robot, all trees batched; branch REACTIVE (a learned prior's search)."""
 
-    name = "mats_lp"
     stale_marks = "blocked"  # its prior, the reactive policy, sees every mark as an obstacle
 
     @classmethod

@@ -19,6 +19,7 @@ from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
 from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS
+from vorl_trl.registry import Registry
 
 N_ACTIONS = 5
 OBS = ("agents", "observation")
@@ -32,9 +33,14 @@ RNN = ("agents", "rnn_h")  # GRU state fed to the step
 NEXT_RNN = ("next", "agents", "rnn_h")  # GRU state after the step
 
 
+# The `policy` group (vorl-train): the network classes of the reactive branch.
+POLICIES = Registry("policy")
+
+
+@POLICIES.register
 @dataclass
 class PolicyConfig:
-    """The network of the reactive branch.
+    """The network of the reactive branch (`policy=epom`); the defaults are the trained one's.
 
     `conv_channels`: 3x3 'valid' convolutions over the window (each shrinks it by 2 cells);
     `conv_strides`: their strides (empty: all 1; a stride-2 first convolution maps the 11x11
@@ -49,13 +55,17 @@ class PolicyConfig:
     """
 
     name: str = "epom"
-    conv_channels: list[int] = field(default_factory=lambda: [8, 16])
-    conv_strides: list[int] = field(default_factory=list)
+    conv_channels: list[int] = field(default_factory=lambda: [16, 32])  # 11x11 -> 5x5 -> 3x3
+    conv_strides: list[int] = field(default_factory=lambda: [2, 1])
     hidden: int = 128
     gru: bool = False
-    obs_radius: int = 3
+    obs_radius: int = 5  # EPOM's 11x11 window (R_s stays 3; README: reactive policy)
     goal_distance: bool = True
     visited: bool = True
+
+    @staticmethod
+    def associated_class() -> type:
+        return EpomPolicy
 
     @property
     def channel_index(self) -> list[int]:
@@ -259,10 +269,14 @@ def default_checkpoint() -> Path:
     return Path(__file__).resolve().parent.parent / "assets" / "rl_policy.pt"
 
 
+# What a checkpoint saved before a field existed meant by its absence (not the defaults).
+_BEFORE_FIELD = {"conv_strides": [], "goal_distance": False, "visited": False}
+
+
 def policy_config_from_dict(d: dict) -> PolicyConfig:
     """The PolicyConfig a checkpoint was saved with (one saved before `goal_distance` existed
     did not read that channel)."""
-    d = {"goal_distance": False, "visited": False, **d}
+    d = {**_BEFORE_FIELD, **d}
     return PolicyConfig(**{k: v for k, v in d.items() if k in PolicyConfig.__dataclass_fields__})
 
 

@@ -27,6 +27,7 @@ from vorl_trl.env.world import World
 from vorl_trl.execution.features import FEATURE_SETS
 from vorl_trl.execution.gate import GateConfig, fit_gate
 from vorl_trl.execution.hybrid import HybridExecutor, HybridExecutorConfig
+from vorl_trl.execution.loop import advance, decide
 from vorl_trl.planning.astar import plan_step, yield_to_lower
 from vorl_trl.planning.distance import UNREACHABLE
 from vorl_trl.planning.executor import Executor
@@ -114,9 +115,7 @@ def collect_probe_pairs(world: World, provider: GoalProvider, reactive: Executor
                disable=not (progress and sys.stderr.isatty()))  # fmt: skip
     step = 0
     while not bool(world.done.all()) and step < world.T:
-        p = base.fidelity(world)
-        provider.update(world, p)
-        out = base.act(world)
+        out = decide(world, provider, base)
         if step > 0 and step % every == 0:
             idx = (~world.done).nonzero().squeeze(1)
             if idx.numel():
@@ -126,7 +125,7 @@ def collect_probe_pairs(world: World, provider: GoalProvider, reactive: Executor
                 out_w.append(world.world_id[idx].repeat_interleave(world.N))
                 out_t.append(world.t[idx].repeat_interleave(world.N))
             reactive.reset(world)  # the probe used the reactive executor on copies
-        base.observe(world, out, world.step(out.actions))
+        advance(world, base, out)
         step += 1
         bar.update(1)
     bar.close()

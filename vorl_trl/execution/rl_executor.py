@@ -16,9 +16,10 @@ import torch
 from vorl_trl.env.observation import local_observation
 from vorl_trl.env.world import World
 from vorl_trl.execution.policy import EpomPolicy, load_policy
-from vorl_trl.planning.executor import REACTIVE, ExecOutput, Executor, register_executor
+from vorl_trl.planning.executor import EXECUTORS, REACTIVE, ExecOutput, Executor
 
 
+@EXECUTORS.register
 @dataclass
 class RlExecutorConfig:
     """`executor=rl`: `checkpoint` is a `vorl-train` checkpoint (null: the shipped one)."""
@@ -26,12 +27,14 @@ class RlExecutorConfig:
     name: str = "rl"
     checkpoint: str | None = None
 
+    @staticmethod
+    def associated_class() -> type:
+        return RlExecutor
 
-@register_executor
+
 class RlExecutor(Executor):
     """Every robot takes the argmax of the policy's masked logits; branch = REACTIVE."""
 
-    name = "rl"
     stale_marks = "blocked"  # its window shows every mark as an obstacle
 
     def __init__(

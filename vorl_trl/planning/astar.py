@@ -24,7 +24,8 @@ import torch
 from vorl_trl.env.dynamics import ACTION_DELTAS, flat_index
 from vorl_trl.env.world import World
 from vorl_trl.planning.distance import _HAS_NUMBA, UNREACHABLE, distance_fields
-from vorl_trl.planning.executor import PLANNER, ExecOutput, Executor, register_executor
+from vorl_trl.planning.executor import EXECUTORS, PLANNER, ExecOutput, Executor
+from vorl_trl.timing import timed
 
 if _HAS_NUMBA:
     import numba
@@ -40,6 +41,7 @@ __all__ = [
 ]
 
 
+@EXECUTORS.register
 @dataclass
 class AstarExecutorConfig:
     """`executor=astar`: the planner alone."""
@@ -50,7 +52,12 @@ class AstarExecutorConfig:
     )
     priority: bool = True  # a robot aiming at the cell a lower-index teammate aims at waits
 
+    @staticmethod
+    def associated_class() -> type:
+        return AstarExecutor
 
+
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def goal_distances(
     free: torch.Tensor,
     robot_pos: torch.Tensor,
@@ -149,11 +156,8 @@ def moves_from_distances(d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, t
     return actions, ok, own
 
 
-@register_executor
 class AstarExecutor(Executor):
     """`executor=astar`: every robot follows its shortest path on the shared map (branch PLANNER)."""
-
-    name = "astar"
 
     def __init__(self, avoid_robots: bool = False, priority: bool = True, backend: str = "auto"):
         self.cfg = AstarExecutorConfig(avoid_robots=bool(avoid_robots), priority=bool(priority))

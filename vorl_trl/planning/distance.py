@@ -21,6 +21,8 @@ from collections import deque
 import numpy as np
 import torch
 
+from vorl_trl.timing import timed
+
 try:  # numba is optional: without it, "auto" falls back to the torch backend.
     import numba
 
@@ -37,6 +39,7 @@ UNREACHABLE: int = 2**30
 _CHECK_EVERY = 16  # torch backend: wavefront steps between two convergence checks
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def distance_fields(
     free: torch.Tensor,
     sources: torch.Tensor,

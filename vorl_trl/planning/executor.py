@@ -1,8 +1,9 @@
 """The executor interface: (world, goals) -> actions, plus a registry of executors by name.
 
 An executor sees the world object but a learned one reads only the local observation and its
-goal (SPEC section 4). Executors register under the name used by the Hydra `executor` group:
-`conf/executor/<name>.yaml` <-> `EXECUTORS["<name>"]` <-> class `<Name>Executor`.
+goal (SPEC section 4). `EXECUTORS` (a `vorl_trl.registry.Registry`) holds the `executor` group:
+the dataclass `<Name>ExecutorConfig` (field `name` = the registry key, `associated_class()` =
+`<Name>Executor`) <-> `conf/executor/<name>.yaml`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import torch
 from vorl_trl.env.config import check_seed
 from vorl_trl.env.rng import keyed_uniform
 from vorl_trl.env.world import World
+from vorl_trl.registry import Registry
 
 # Branch codes of the episode record (SPEC section 7).
 REACTIVE, PLANNER, RECOVERY = 0, 1, 2
@@ -36,7 +38,6 @@ class Executor:
     """Base class. Per step: `fidelity` (before the allocator reassigns goals), `act`, then
     `World.step`, then `observe`; `reset` when worlds (re)start."""
 
-    name: ClassVar[str] = ""
     # how `env.stale_marks=auto` reads stale dynamic-obstacle marks for this executor (and its
     # allocator): what the executor itself can move through
     stale_marks: ClassVar[str] = "passable"
@@ -56,23 +57,24 @@ class Executor:
         """Called after `World.step` with the step's `StepInfo` (for history-based executors)."""
 
 
-EXECUTORS: dict[str, type[Executor]] = {}
+EXECUTORS = Registry("executor")
 
 
-def register_executor(cls: type[Executor]) -> type[Executor]:
-    """Class decorator: EXECUTORS[cls.name] = cls."""
-    if not cls.name:
-        raise ValueError(f"{cls.__name__} needs a class attribute `name`")
-    EXECUTORS[cls.name] = cls
-    return cls
+@EXECUTORS.register
+@dataclass
+class RandomExecutorConfig:
+    """`executor=random`: uniform over the feasible actions S_{i,t}."""
+
+    name: str = "random"
+
+    @staticmethod
+    def associated_class() -> type:
+        return RandomExecutor
 
 
-@register_executor
 class RandomExecutor(Executor):
     """Uniform over the feasible actions S_{i,t}. Each draw is keyed by (seed, world, episode,
     step, robot, action) (SPEC 6), so world k's trajectory does not depend on the batch."""
-
-    name = "random"
 
     def __init__(self, seed: int = 0, device: str | torch.device = "cpu"):
         self.seed = check_seed(seed)

@@ -11,16 +11,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from vorl_trl.env.config import EnvConfig, check_finite, check_range, resolve_device
+from vorl_trl.env.config import EnvConfig, check_finite, check_range, env_preset, resolve_device
 from vorl_trl.errors import ConfigError
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, policy_config_from_dict
 from vorl_trl.seeds import EVAL_SEED, TRAIN_EVAL_SEED, TRAIN_SEED
-
-
-def training_env() -> EnvConfig:
-    """SPEC section 5's training distribution: 64x64, 64 robots, p_occ ~ U[0.15, 0.45], nu=0.5,
-    horizon 512 (the default T_max of 64x64)."""
-    return EnvConfig(size=64, robots=64, dynamic_obstacles=32, p_occ=0.15, p_occ_max=0.45)
 
 
 @dataclass
@@ -116,7 +110,7 @@ class LoggerConfig:
 
 @dataclass
 class TrainConfig:
-    env: EnvConfig = field(default_factory=training_env)
+    env: EnvConfig = field(default_factory=lambda: env_preset("train"))
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     # an allocator option (a dataclass whose `name` is the registry key, as in the `allocator`
     # group); None = `nearest` (vorl_trl.env.NearestFrontierGoals)

@@ -9,10 +9,10 @@ import torch
 from torchrl.data import Unbounded
 from torchrl.envs import Compose, EnvBase, RewardSum, StepCounter, TensorDictPrimer, TransformedEnv
 
-from vorl_trl.allocation import ALLOCATORS
-from vorl_trl.env import ExplorationEnv, GoalProvider, NearestFrontierGoals
+import vorl_trl.allocation  # noqa: F401 - registers the frontier allocators
+from vorl_trl.env import ExplorationEnv, GoalProvider
 from vorl_trl.env.config import EnvConfig
-from vorl_trl.errors import ConfigError
+from vorl_trl.env.goals import ALLOCATORS, NearestAllocatorConfig
 from vorl_trl.execution.policy import PolicyConfig
 from vorl_trl.training.transforms import REWARD, ExplorationShaping
 
@@ -20,19 +20,10 @@ EPISODE_REWARD = ("agents", "episode_reward")
 
 
 def make_goal_provider(option: Any, env_cfg: EnvConfig) -> GoalProvider:
-    """The allocator named by `option.name`: `nearest` (also for None) or one of
-    `vorl_trl.allocation.ALLOCATORS`."""
-    name = "nearest" if option is None else option.name
-    if name == "nearest":
-        return NearestFrontierGoals(env_cfg.reassign_every)
-    cls = ALLOCATORS.get(name)
-    if cls is None:
-        raise ConfigError(
-            f"allocator={name!r} is not registered; known: {sorted(['nearest', *ALLOCATORS])}"
-        )
-    if hasattr(cls, "from_config"):
-        return cls.from_config(option, reassign_every=env_cfg.reassign_every)
-    return cls(reassign_every=env_cfg.reassign_every)
+    """The allocator `option` (an `allocator` group dataclass; None: nearest) names, with
+    Delta_as of `env_cfg`; ConfigError for a name that is not registered."""
+    option = NearestAllocatorConfig() if option is None else option
+    return ALLOCATORS.build(option, reassign_every=env_cfg.reassign_every)
 
 
 # TorchRL rejects a reset that comes out done: at p_occ near 0.45 the largest free component

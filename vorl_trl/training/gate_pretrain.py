@@ -16,11 +16,12 @@ from typing import Any
 import torch
 from tqdm import tqdm
 
-from vorl_trl.env.config import EnvConfig
+from vorl_trl.env.config import EnvConfig, env_preset
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
 from vorl_trl.execution.gate import GateConfig, feature_names, fit_gate, save_gate
 from vorl_trl.execution.hybrid import HybridExecutor
+from vorl_trl.execution.loop import run_step
 from vorl_trl.seeds import PRETRAIN_SEED
 
 
@@ -28,8 +29,7 @@ from vorl_trl.seeds import PRETRAIN_SEED
 class PretrainGateConfig:
     """`vorl-pretrain-gate`: `batches` rollouts of `worlds` training worlds each."""
 
-    env: EnvConfig = field(default_factory=lambda: EnvConfig(size=64, robots=64, dynamic_obstacles=32,
-                                                             p_occ=0.15, p_occ_max=0.45))
+    env: EnvConfig = field(default_factory=lambda: env_preset("train"))
     gate: GateConfig = field(default_factory=GateConfig)
     allocator: Any = None  # an `allocator` group option (its dataclass)
     reactive: str = "rl"  # rl | random
@@ -73,12 +73,10 @@ def collect_pairs(world: World, provider: GoalProvider, executor: HybridExecutor
                disable=not (progress and sys.stderr.isatty()))
     zs, ys = [], []
     while not bool(world.done.all()):
-        provider.update(world, executor.fidelity(world))
-        out = executor.act(world)
+        out = run_step(world, provider, executor).out
         keep = out.labelled
         zs.append(out.features[keep].cpu())
         ys.append(out.label[keep].cpu())
-        executor.observe(world, out, world.step(out.actions))
         bar.update(1)
     bar.close()
     z = torch.cat(zs) if zs else torch.zeros(0, len(executor.names))

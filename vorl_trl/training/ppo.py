@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
+from vorl_trl.execution.loop import run_step
 from vorl_trl.execution.policy import (
     GOAL_VEC,
     MASK,
@@ -140,23 +141,20 @@ def grow_input_channels(ckpt: dict, net: EpomPolicy, params: list[torch.Tensor])
 @torch.no_grad()
 def evaluate_policy(cfg: TrainConfig, net: EpomPolicy, world_offset: int = 0) -> dict[str, float]:
     """Deterministic rollouts (argmax) of `eval.num_envs` fresh training-distribution worlds,
-    the evaluator's loop (act -> step -> reassign); SPEC section 2 metrics averaged."""
+    the evaluator's loop (`vorl_trl.execution.loop`); SPEC section 2 metrics averaged."""
     world = World(
         cfg.env, cfg.eval.num_envs, seed=cfg.eval.seed, device=cfg.device, world_offset=world_offset
     )
     goals = make_goal_provider(cfg.allocator, cfg.env)
     executor = RlExecutor(net=net, device=cfg.device)
-    goals.update(world)
     executor.reset(world)
     steps = cfg.eval.max_steps or world.T
     reached = torch.zeros((), device=world.device)
     for _ in range(steps):
         if bool(world.done.all()):
             break
-        active = ~world.done
-        info = world.step(executor.act(world).actions)
-        reached += (info.reached & active.unsqueeze(1)).sum()
-        goals.update(world)
+        step = run_step(world, goals, executor)
+        reached += (step.info.reached & step.active.unsqueeze(1)).sum()
     net.train()
     m = world.episode_metrics()
     robot_steps = (m["steps"].sum() * world.N).clamp_min(1)
