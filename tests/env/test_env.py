@@ -187,22 +187,24 @@ def test_env__action_spec_carries_the_mask_so_random_actions_are_feasible():
     assert (~env.world.action_mask().gather(-1, raw["agents", "action"].unsqueeze(-1))).any()
 
 
-def test_env__torchrl_action_mask_transform_on_a_batched_env():
-    from torchrl.envs import ActionMask, SerialEnv, TransformedEnv
+def test_env__action_mask_transform_on_a_batched_env_across_partial_resets():
+    from torchrl.envs import SerialEnv, TransformedEnv
+
+    from vorl_trl.training import FeasibleActionMask
 
     make = lambda: make_env(size=12, robots=3, dynamic_obstacles=4, batch_size=2, seed=2)
-    env = TransformedEnv(
-        SerialEnv(2, make), ActionMask(("agents", "action"), ("agents", "action_mask"))
-    )
-    # rand_action draws from torch's global generator; with some of its states (manual_seed(6)) a
-    # world of the SerialEnv ends an episode inside the 20 steps and the ActionMask spec then
-    # holds an all-False mask for that world's robots (a known bug, closing note of session 4)
-    torch.manual_seed(0)
+    env = TransformedEnv(SerialEnv(2, make), FeasibleActionMask())
+    # rand_action draws from torch's global generator; with this state one world of the
+    # SerialEnv ends its episode at step 16 and is reset alone (a partial reset): TorchRL's
+    # plain ActionMask then writes an all-False mask for the world beside it into the spec
+    torch.manual_seed(6)
     td = env.rollout(20, break_when_any_done=False)
+    assert td["next", "done"].any()  # the partial reset happened
     assert td.batch_size == (2, 2, 20) and _infeasible_share(td) == 0.0
+    assert env.full_action_spec["agents", "action"].mask.any(-1).all()
     check_env_specs(env)
-    # a TransformedEnv holds a copy of the spec: ActionMask keeps it current there too
-    wrapped = TransformedEnv(make(), ActionMask(("agents", "action"), ("agents", "action_mask")))
+    # a TransformedEnv holds a copy of the spec: the transform keeps it current there too
+    wrapped = TransformedEnv(make(), FeasibleActionMask())
     assert _infeasible_share(wrapped.rollout(20, break_when_any_done=False)) == 0.0
 
 

@@ -1,17 +1,19 @@
-"""The training reward shaping as a public TorchRL `Transform` for `ExplorationEnv`.
+"""Public TorchRL transforms for `ExplorationEnv`: the training reward shaping and the
+action mask for wrapped or batched envs.
 
-    from torchrl.envs import TransformedEnv
+    from torchrl.envs import SerialEnv, TransformedEnv
     from vorl_trl.env import make_env
-    from vorl_trl.training import ExplorationShaping
+    from vorl_trl.training import ExplorationShaping, FeasibleActionMask
 
     env = TransformedEnv(make_env(size=64, robots=64, batch_size=16), ExplorationShaping())
+    env = TransformedEnv(SerialEnv(2, make_env), FeasibleActionMask())
 """
 
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs import Transform
+from torchrl.envs import ActionMask, Transform
 
 from vorl_trl.env import ExplorationEnv
 from vorl_trl.env.config import ConfigError
@@ -21,6 +23,28 @@ from vorl_trl.planning.distance import UNREACHABLE
 
 REWARD = ("agents", "reward")
 ACTION = ("agents", "action")
+MASK = ("agents", "action_mask")
+
+
+class FeasibleActionMask(ActionMask):
+    """TorchRL's `ActionMask` on ("agents", "action") / ("agents", "action_mask"), correct under
+    partial resets: after a partial reset TorchRL hands the transform a reset tensordict whose
+    rows of the worlds that were not reset are zeros (`EnvBase._reset_proc_data`), and
+    `ActionMask` would write their all-False mask into the spec (the next `rand_action` fails or
+    draws from nothing). Here those rows keep the mask the spec already holds."""
+
+    def __init__(self, action_key=ACTION, mask_key=MASK):
+        super().__init__(action_key, mask_key)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        mask = tensordict_reset.get(self.in_keys[1])  # [*batch, N, 5]
+        held = self.action_spec.mask
+        if tensordict is not None and "_reset" in tensordict.keys() and held is not None:
+            reset = tensordict.get("_reset").reshape(mask.shape[: tensordict.batch_dims])
+            reset = reset.reshape(reset.shape + (1,) * (mask.ndim - reset.ndim))
+            mask = torch.where(reset.to(mask.device), mask, held.to(mask.device))
+        self.action_spec.update_mask(mask.to(self.action_spec.device))
+        return tensordict_reset
 
 
 class ExplorationShaping(Transform):
