@@ -58,20 +58,18 @@ def test_running_command__only_the_commands_themselves():
     assert running_command([py, "-c", "import vorl_trl"]) is None
 
 
-def test_import__leaves_the_callers_omp_wait_policy_alone(tmp_path):
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-    show = "import os, vorl_trl.cli; print(os.environ.get('OMP_WAIT_POLICY'))"
+def test_import__sets_no_thread_environment(tmp_path):
+    # neither `import vorl_trl` nor a command sets OMP / numba variables (env.threads picks
+    # numba's pool in code when a kernel first runs)
+    keys = ("OMP_WAIT_POLICY", "OMP_NUM_THREADS", "NUMBA_THREADING_LAYER", "NUMBA_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in keys}
+    show = f"import os, vorl_trl.cli; print([os.environ.get(k) for k in {keys!r}])"
     code = "import vorl_trl, vorl_trl.cli.evaluate; " + show
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-    assert out.stdout.strip() == "None", out.stderr
-    # a command sets PASSIVE before torch loads, but vorl-train keeps the default
+    assert out.stdout.strip() == "[None, None, None, None]", out.stderr
     (tmp_path / "cli").mkdir()
-    for name, policy in (("evaluate", "PASSIVE"), ("train", "None"), ("mine", "None")):
+    for name in ("evaluate", "bench", "mine"):
         script = tmp_path / "cli" / f"{name}.py"
         script.write_text(show + "\n")
         out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True)
-        assert out.stdout.strip() == policy, (name, out.stderr)
-    script = tmp_path / "cli" / "evaluate.py"  # the environment's policy wins
-    out = subprocess.run([sys.executable, str(script)], env={**env, "OMP_WAIT_POLICY": "ACTIVE"},
-                         capture_output=True, text=True)  # fmt: skip
-    assert out.stdout.strip() == "ACTIVE"
+        assert out.stdout.strip() == "[None, None, None, None]", (name, out.stderr)

@@ -115,6 +115,8 @@ def test_world__backends_agree_step_by_step(backend):
         "dyn_phase",
         "known",
         "frontier",
+        "frontier_count",
+        "known_count",
         "t",
         "done",
         "success",
@@ -130,6 +132,24 @@ def test_world__backends_agree_step_by_step(backend):
             assert torch.equal(getattr(ref, k), getattr(other, k)), k
         for k in ("action", "moved", "collision", "blocked", "reached", "new_cells", "newly_done"):
             assert torch.equal(getattr(a, k), getattr(b, k)), k
+
+
+def test_world__parallel_build_agrees_with_torch():
+    # PARALLEL_MIN worlds: the numba step runs its parallel build (the test above, the serial)
+    from vorl_trl.env.kernels import PARALLEL_MIN
+
+    cfg = EnvConfig(size=12, robots=4, dynamic_obstacles=6, max_steps=30)
+    ref = World(cfg, PARALLEL_MIN, seed=3, backend="torch")
+    other = World(cfg, PARALLEL_MIN, seed=3, backend="numba")
+    gen = torch.Generator().manual_seed(2)
+    keys = ("robot_pos", "dyn_pos", "known", "frontier", "frontier_count", "known_count", "done",
+            "visited", "coverage")  # fmt: skip
+    while not ref.done.all():
+        act = random_feasible(ref, gen)
+        a, b = ref.step(act), other.step(act)
+        for k in keys:
+            assert torch.equal(getattr(ref, k), getattr(other, k)), k
+        assert torch.equal(a.new_cells, b.new_cells) and torch.equal(a.moved, b.moved)
 
 
 def corridor(robots: int, **kw) -> World:
@@ -271,11 +291,21 @@ def test_kernels__serial_and_parallel_builds_cache_apart():
 
 
 def test_kernels__training_batch_runs_parallel_a_small_evaluation_batch_serial():
-    import numpy as np
-
     from vorl_trl.env import kernels
 
-    choose = kernels._worlds_or_robots(0)
-    assert choose((np.zeros((16, 64, 2)),))  # 16 worlds x 64 robots: the training batch
-    assert not choose((np.zeros((16, 4, 2)),))  # 16 x 4: an evaluation batch
-    assert choose((np.zeros((kernels.PARALLEL_MIN, 1, 2)),))
+    assert kernels.parallel_worthwhile(16, 64)  # 16 worlds x 64 robots: the training batch
+    assert not kernels.parallel_worthwhile(16, 4)  # 16 x 4: an evaluation batch
+    assert kernels.parallel_worthwhile(kernels.PARALLEL_MIN, 1)
+
+
+def test_kernels__dispatch_reads_the_robots_by_argument_name(monkeypatch):
+    # the step kernel's robots are a field of its packed state, the others' an argument
+    from vorl_trl.env import kernels
+
+    calls = []
+    monkeypatch.setattr(kernels, "parallel_worthwhile", lambda b, n: calls.append((b, n)) or False)
+    cfg = EnvConfig(size=8, robots=3, dynamic_obstacles=1)
+    w = World(cfg, 2, seed=0)
+    w.step(torch.zeros(2, 3, dtype=torch.long))
+    w.action_mask()
+    assert calls == [(2, 3), (2, 0)]  # step (per robot), then the mask (per world)

@@ -1,18 +1,14 @@
 """Command-line entry points (the only package that imports Hydra).
 
-Importing this package sets the OpenMP wait policy when, and only when, this process runs one
-of the commands below; a program that imports `vorl_trl` keeps its own. Idle OpenMP threads of
-torch and numba spin for a while by default. That is fastest for a process that has the cores
-to itself, and 5x slower for two processes sharing 2 cores (measured: two evaluations side by
-side). Evaluations run beside other work, so their threads sleep when idle (PASSIVE);
-`vorl-train` (a job that owns its `threads=` cores) keeps libgomp's default: passive threads
-cost it 40 % of its frames/s. An OMP_WAIT_POLICY set in the environment wins. It must be set
-before torch is imported, hence here, before any command module loads.
+Importing this package sets no thread state and no environment variable. The numba kernels
+choose their own pool when they first run (`vorl_trl.env.threads`: numba's workqueue layer,
+whose idle workers sleep, one worker per core this process may use); torch keeps its own
+OpenMP pool and libgomp's default wait policy. An OMP_WAIT_POLICY, NUMBA_THREADING_LAYER or
+NUMBA_NUM_THREADS set in the environment wins.
 """
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
@@ -36,7 +32,6 @@ DESCRIPTIONS = {
     "vorl-animate": "render recorded episodes (vorl-eval ... record=K) as GIFs",
     "vorl-probe": "which branch is better for a robot, and how well the gate's feature sets predict it",
 }
-USER_OMP_WAIT_POLICY = os.environ.get("OMP_WAIT_POLICY")  # None: the commands' own choice
 
 
 def running_command(argv: list[str] | None = None) -> str | None:
@@ -65,12 +60,3 @@ def running_command(argv: list[str] | None = None) -> str | None:
                 return by_module.get(script.stem)
             return None
     return None
-
-
-def set_omp_wait_policy(command: str | None) -> None:
-    """PASSIVE for every command but `vorl-train`, unless the environment sets a policy."""
-    if command is not None and command != "vorl-train":
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-
-set_omp_wait_policy(running_command())

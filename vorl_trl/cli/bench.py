@@ -23,7 +23,6 @@ from pathlib import Path
 import torch
 
 from vorl_trl import __version__
-from vorl_trl.cli import USER_OMP_WAIT_POLICY
 from vorl_trl.env import ConfigError, make_env
 
 
@@ -75,8 +74,19 @@ def bench_env(
         "agent_steps_per_s": round(steps * batch * robots / elapsed, 1),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "torch_threads": torch.get_num_threads(),
+        **_kernel_pool(),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "load_1min": round(os.getloadavg()[0], 2),
     }
+
+
+def _kernel_pool() -> dict:
+    """The numba kernels' workers and threading layer (after a first kernel call)."""
+    import numba
+
+    from vorl_trl.env.threads import kernel_threads
+
+    return {"kernel_threads": kernel_threads(), "threading_layer": numba.threading_layer()}
 
 
 # Runs inside POGEMA's own interpreter (it pins numpy<2 and pydantic 1.x): random actions, one world.
@@ -231,12 +241,7 @@ def bench_train(iterations: int, overrides: list[str]) -> dict:
                 fpb = int(o.split("=", 1)[1].replace("_", ""))
         args.append(f"collector.total_frames={iterations * fpb}")
         script = Path(__file__).with_name("train.py")
-        env = dict(os.environ)
-        if USER_OMP_WAIT_POLICY is None:  # the trainer's own default, not this process's
-            env.pop("OMP_WAIT_POLICY", None)
-        done = subprocess.run(
-            [sys.executable, str(script), *args], capture_output=True, text=True, env=env
-        )
+        done = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
         if done.returncode:
             raise SystemExit(f"vorl-bench: vorl-train failed: {done.stderr.strip().splitlines()[-1]}")
         metrics = json.loads(Path(tmp, "metrics.json").read_text())

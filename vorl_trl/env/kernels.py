@@ -7,10 +7,14 @@ arrays in place. The tensor path stays the reference and the device-agnostic (CU
 
 from __future__ import annotations
 
+import inspect
 import types
+from collections import namedtuple
 
 import numba
 import numpy as np
+
+from vorl_trl.env.threads import kernel_threads
 
 _M32 = np.uint64(0xFFFFFFFF)
 # 0 stay, 1 up, 2 down, 3 left, 4 right; headings are actions 1..4 minus one.
@@ -29,33 +33,37 @@ PARALLEL_MIN = 64
 PARALLEL_MIN_ROBOTS = 512
 
 
-def _worlds(args) -> bool:
-    return args[0].shape[0] >= PARALLEL_MIN
+def parallel_worthwhile(worlds: int, robots: int) -> bool:
+    """Whether one kernel call over `worlds` worlds of `robots` robots goes parallel."""
+    return worlds >= PARALLEL_MIN or worlds * robots >= PARALLEL_MIN_ROBOTS
 
 
-def _worlds_or_robots(pos: int):
-    """Parallel from PARALLEL_MIN worlds or PARALLEL_MIN_ROBOTS robots (args[pos]: robot_pos)."""
-
-    def go_parallel(args) -> bool:
-        B, N = args[pos].shape[:2]
-        return B >= PARALLEL_MIN or B * N >= PARALLEL_MIN_ROBOTS
-
-    return go_parallel
-
-
-def _dispatch(impl, go_parallel=_worlds):
-    """Parallel (prange over worlds) and serial builds of one kernel, chosen by
-    `go_parallel(args)` (default: at least PARALLEL_MIN worlds).
+def _dispatch(impl, robot_pos, per_robot: bool = True):
+    """Parallel (prange over worlds) and serial builds of one kernel, chosen per call by
+    `parallel_worthwhile` on the shape of the argument named `robot_pos` ([B, N, 2]; "s.x":
+    field x of the namedtuple argument s); with per_robot=False (light work per robot) by the
+    worlds alone. `robot_pos` may instead be a function of the call's arguments that says
+    whether to go parallel.
 
     The serial build compiles a renamed copy of `impl`: numba's on-disk cache keys an entry by
     the function's qualified name, signature and bytecode, not by `parallel=`, so two builds of
     one function shared their cache entries and whichever compiled first served both: which code
-    a 16-world training batch ran, and so its speed, depended on the order of first calls."""
+    a 16-world training batch ran, and so its speed, depended on the order of first calls.
+    With one worker (env.threads.kernel_threads) the serial build always runs."""
     parallel = numba.njit(cache=True, parallel=True, nogil=True)(impl)
     serial = numba.njit(cache=True, nogil=True)(_renamed(impl, "_serial"))
+    if callable(robot_pos):
+        go_parallel = robot_pos
+    else:
+        arg, _, field = robot_pos.partition(".")
+        position = list(inspect.signature(impl).parameters).index(arg)
+
+        def go_parallel(args) -> bool:
+            pos = getattr(args[position], field) if field else args[position]
+            return parallel_worthwhile(pos.shape[0], pos.shape[1] if per_robot else 0)
 
     def kernel(*args):
-        return (parallel if go_parallel(args) else serial)(*args)
+        return (parallel if go_parallel(args) and kernel_threads() > 1 else serial)(*args)
 
     kernel.__doc__ = impl.__doc__
     kernel.__name__ = impl.__name__.lstrip("_")
@@ -115,237 +123,294 @@ def _is_frontier(known, b, r, c, H, W):
     return c < W - 1 and known[b, r, c + 1] == 0
 
 
-def _step_kernel(
-    static,
-    known,
-    frontier,
-    frontier_count,
-    known_count,
-    robot_pos,
-    dyn_pos,
-    heading,
-    phase,
-    t,
-    episode,
-    world_id,
-    done,
-    success,
-    visited,
-    coverage,
-    collisions,
-    blocked_total,
-    actions,
-    seed,
-    speed,
-    turn_prob,
-    patrol,
-    radius,
-    T,
-    scratch,
-    work,
-    out_action,
-    out_moved,
-    out_collision,
-    out_blocked,
-    out_reached,
-    out_new,
-    out_newly_done,
-    goals,
-):
-    """One step of every unfinished world, in place. Shapes as in `World`; out_* are [B, N]
-    (out_newly_done [B]); scratch [B, H*W] int8 is all zero and left so (bit 1: obstacle at t,
-    bit 2: robot at t, bit 4: obstacle at t+1); work [B, 8, max(N, D, 1)] int64 is per-world
-    workspace (no allocation inside the parallel loop)."""
-    B, H, W = static.shape
-    N = robot_pos.shape[1]
-    D = dyn_pos.shape[1]
-    moving_threshold = np.float32(1.0 - 1e-6)
+# The step kernel's arguments, packed by name (numba types a namedtuple of arrays field by field).
+StepState = namedtuple(
+    "StepState",
+    "static known frontier frontier_count known_count robot_pos dyn_pos heading phase t episode "
+    "world_id done success visited coverage collisions blocked goals",
+)
+StepParams = namedtuple("StepParams", "seed speed turn_prob patrol radius T")
+StepOut = namedtuple("StepOut", "action moved collision blocked reached new_cells newly_done")
+# Per-world workspace (no allocation inside the parallel loop): occ [B, H*W] int8, all zero
+# between steps (bit 1: obstacle at t, bit 2: robot at t, bit 4: obstacle at t+1); lanes
+# [B, 8, max(N, D, 1)] int64; cells [B, 2, N*(2r+1)^2] int32 (cells sensed for the first
+# time, cells whose known value flipped).
+StepWork = namedtuple("StepWork", "occ lanes cells")
+
+
+def _step_kernel(s, actions, p, work, out):
+    """One step of every unfinished world, in place: s a StepState of `World`'s arrays,
+    actions [B, N] int64, p StepParams, work StepWork, out StepOut ([B, N] arrays, newly_done
+    [B])."""
+    B = s.static.shape[0]
     for b in numba.prange(B):
-        out_newly_done[b] = False
-        for i in range(N):
-            out_action[b, i] = 0
-            out_moved[b, i] = False
-            out_collision[b, i] = False
-            out_blocked[b, i] = False
-            out_reached[b, i] = False
-            out_new[b, i] = 0
-        if done[b]:
+        _clear_outputs(out, b)
+        if s.done[b]:
             continue
-        occ = scratch[b]
-        old, act, new_heading, tgt = work[b, 0], work[b, 1], work[b, 2], work[b, 3]
-        cur, rt, go, won = work[b, 4], work[b, 5], work[b, 6], work[b, 7]
-        for j in range(D):
-            old[j] = dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]
-            occ[old[j]] = 1
-        for i in range(N):
-            occ[robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] = 2
+        occ, lanes = work.occ[b], work.lanes[b]
+        _mark_occupancy(s, b, occ, lanes[0])
+        _feasible_actions(s, actions, b, lanes[1])
+        _move_obstacles(s, p, b, occ, lanes)
+        n_coll, n_block = _move_robots(s, b, occ, lanes, out)
+        _sense(s, p.radius, b, occ, work.cells[b], out)
+        _clear_occupancy(s, b, occ, lanes[0], lanes[4])
+        _bookkeeping(s, p.T, b, n_coll, n_block, out)
 
-        # Robot intentions through the feasibility filter (shared map at t).
-        for i in range(N):
-            a = actions[b, i]
-            if a < 0 or a > 4:
-                a = 0 if a < 0 else 4
-            r = robot_pos[b, i, 0] + _DR[a]
-            c = robot_pos[b, i, 1] + _DC[a]
-            if r < 0 or r >= H or c < 0 or c >= W or known[b, r, c] == 2:
-                a = 0
-            act[i] = a
 
-        # Dynamic obstacles.
-        for j in range(D):
-            ph = np.float32(phase[b, j] + np.float32(speed))
-            moving = ph >= moving_threshold
-            if moving:
-                ph = np.float32(ph - np.float32(1.0))
-            phase[b, j] = ph
-            h0 = heading[b, j]
-            new_heading[j] = h0
-            go[j] = 0
-            tgt[j] = old[j]
-            if not moving:  # draws are keyed, not streamed: skipping them changes nothing
-                continue
-            feas = 0  # bit h: heading h is feasible
-            n_feas = 0
-            for h in range(4):
-                r = dyn_pos[b, j, 0] + _DR[h + 1]
-                c = dyn_pos[b, j, 1] + _DC[h + 1]
-                if 0 <= r < H and 0 <= c < W and not static[b, r, c] and occ[r * W + c] == 0:
-                    feas |= 1 << h
-                    n_feas += 1
-            if patrol:
-                if feas >> h0 & 1:
-                    nh, g = h0, True
-                else:
-                    nh, g = h0 ^ 1, (feas >> (h0 ^ 1) & 1) == 1
+@numba.njit(cache=True, nogil=True)
+def _clear_outputs(out, b):
+    out.newly_done[b] = False
+    for i in range(out.action.shape[1]):
+        out.action[b, i] = 0
+        out.moved[b, i] = False
+        out.collision[b, i] = False
+        out.blocked[b, i] = False
+        out.reached[b, i] = False
+        out.new_cells[b, i] = 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark_occupancy(s, b, occ, old):
+    """occ bit 1 at the obstacles, bit 2 at the robots (positions at t); old [D] their cells."""
+    W = s.static.shape[2]
+    for j in range(s.dyn_pos.shape[1]):
+        old[j] = s.dyn_pos[b, j, 0] * W + s.dyn_pos[b, j, 1]
+        occ[old[j]] = 1
+    for i in range(s.robot_pos.shape[1]):
+        occ[s.robot_pos[b, i, 0] * W + s.robot_pos[b, i, 1]] = 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _feasible_actions(s, actions, b, act):
+    """act [N]: the actions clamped to 0..4 through the feasibility filter (map at t)."""
+    _, H, W = s.static.shape
+    for i in range(s.robot_pos.shape[1]):
+        a = actions[b, i]
+        if a < 0 or a > 4:
+            a = 0 if a < 0 else 4
+        r = s.robot_pos[b, i, 0] + _DR[a]
+        c = s.robot_pos[b, i, 1] + _DC[a]
+        if r < 0 or r >= H or c < 0 or c >= W or s.known[b, r, c] == 2:
+            a = 0
+        act[i] = a
+
+
+@numba.njit(cache=True, nogil=True)
+def _move_obstacles(s, p, b, occ, lanes):
+    """Dynamic obstacles of world b (dynamics.step_dynamic_obstacles); marks occ bit 4 at
+    their cells at t+1. lanes: 0 old cells, 2 headings, 3 targets, 6 go, 7 won."""
+    _, H, W = s.static.shape
+    D = s.dyn_pos.shape[1]
+    old, new_heading, tgt, go, won = lanes[0], lanes[2], lanes[3], lanes[6], lanes[7]
+    moving_threshold = np.float32(1.0 - 1e-6)
+    for j in range(D):
+        ph = np.float32(s.phase[b, j] + np.float32(p.speed))
+        moving = ph >= moving_threshold
+        if moving:
+            ph = np.float32(ph - np.float32(1.0))
+        s.phase[b, j] = ph
+        h0 = s.heading[b, j]
+        new_heading[j] = h0
+        go[j] = 0
+        tgt[j] = old[j]
+        if not moving:  # draws are keyed, not streamed: skipping them changes nothing
+            continue
+        feas = 0  # bit h: heading h is feasible
+        n_feas = 0
+        for h in range(4):
+            r = s.dyn_pos[b, j, 0] + _DR[h + 1]
+            c = s.dyn_pos[b, j, 1] + _DC[h + 1]
+            if 0 <= r < H and 0 <= c < W and not s.static[b, r, c] and occ[r * W + c] == 0:
+                feas |= 1 << h
+                n_feas += 1
+        if p.patrol:
+            if feas >> h0 & 1:
+                nh, g = h0, True
             else:
-                want = h0
-                if keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 0) < np.float32(turn_prob):
-                    u_head = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 1)
-                    want = (h0 + 1 + min(np.int64(u_head * np.float32(3)), 2)) % 4
-                if feas >> want & 1:
-                    nh, g = want, True
-                else:
-                    u_pick = keyed_uniform6(seed, world_id[b], episode[b], t[b], j, 2)
-                    pick = min(np.int64(u_pick * np.float32(n_feas)), max(n_feas - 1, 0))
-                    nh, rank = 0, -1
-                    for h in range(4):
-                        if feas >> h & 1:
-                            rank += 1
-                            if rank == pick:
-                                nh = h
-                                break
-                    g = n_feas > 0
-            new_heading[j] = nh
-            go[j] = 1 if g else 0
-            if g:
-                tgt[j] = (dyn_pos[b, j, 0] + _DR[nh + 1]) * W + dyn_pos[b, j, 1] + _DC[nh + 1]
-        for j in range(D):
-            won[j] = 1
-            if go[j]:
-                for k in range(j):
-                    if go[k] and tgt[k] == tgt[j]:
-                        won[j] = 0
-                        break
-        for j in range(D):
-            if go[j] and won[j]:
-                dyn_pos[b, j, 0] = tgt[j] // W
-                dyn_pos[b, j, 1] = tgt[j] % W
-                heading[b, j] = new_heading[j]
-            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] |= 4
-
-        # Robot moves: collisions with obstacles, then robot-robot conflicts to a fixpoint.
-        for i in range(N):
-            cur[i] = robot_pos[b, i, 0] * W + robot_pos[b, i, 1]
-            a = act[i]
-            rt[i] = (robot_pos[b, i, 0] + _DR[a]) * W + robot_pos[b, i, 1] + _DC[a]
-            if a != 0 and occ[rt[i]] & 4:
-                out_collision[b, i] = True
-                rt[i] = cur[i]
-            out_blocked[b, i] = rt[i] != cur[i]  # wants to move; "blocked" once held back
-        if N > 1:
-            revert = go  # the obstacles' flags are no longer needed
-            for _ in range(N + 1):
-                any_revert = False
-                for i in range(N):
-                    revert[i] = 0
-                    if rt[i] == cur[i]:
-                        continue
-                    for k in range(N):
-                        if k != i and (rt[k] == rt[i] or (rt[i] == cur[k] and cur[i] == rt[k])):
-                            revert[i] = 1
-                            any_revert = True
-                            break
-                if not any_revert:
-                    break
-                for i in range(N):
-                    if revert[i]:
-                        rt[i] = cur[i]
-        n_coll = 0
-        n_block = 0
-        for i in range(N):
-            out_blocked[b, i] = out_blocked[b, i] and rt[i] == cur[i]
-            moved = rt[i] != cur[i]
-            out_moved[b, i] = moved
-            out_action[b, i] = act[i] if moved else 0
-            robot_pos[b, i, 0] = rt[i] // W
-            robot_pos[b, i, 1] = rt[i] % W
-            n_coll += out_collision[b, i]
-            n_block += out_blocked[b, i]
-
-        # Sensing: new cells per robot against the map before this step's sensing, then write.
-        for i in range(N):
-            r0 = robot_pos[b, i, 0]
-            c0 = robot_pos[b, i, 1]
-            cnt = 0
-            for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
-                for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
-                    if known[b, r, c] == 0:
-                        cnt += 1
-            out_new[b, i] = cnt
-        for i in range(N):
-            r0 = robot_pos[b, i, 0]
-            c0 = robot_pos[b, i, 1]
-            for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
-                for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
-                    v = 2 if (static[b, r, c] or occ[r * W + c] & 4) else 1
-                    if known[b, r, c] == 0:
-                        known_count[b] += 1
-                    known[b, r, c] = v
-        for j in range(D):
-            occ[old[j]] = 0
-            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] = 0
-        for i in range(N):
-            occ[cur[i]] = 0
-        # Frontiers can only change within one cell of a sensed window.
-        for i in range(N):
-            r0 = robot_pos[b, i, 0]
-            c0 = robot_pos[b, i, 1]
-            for r in range(max(r0 - radius - 1, 0), min(r0 + radius + 2, H)):
-                for c in range(max(c0 - radius - 1, 0), min(c0 + radius + 2, W)):
-                    f = _is_frontier(known, b, r, c, H, W)
-                    if f != frontier[b, r, c]:
-                        frontier_count[b] += 1 if f else -1
-                        frontier[b, r, c] = f
-
-        # Bookkeeping and metrics.
-        t[b] += 1
-        collisions[b] += n_coll
-        blocked_total[b] += n_block
-        coverage[b, min(t[b], T)] = np.float32(known_count[b]) / np.float32(H * W)
-        explored = frontier_count[b] == 0
-        nd = explored or t[b] >= T
-        if explored:
-            success[b] = True
-        if nd:
-            done[b] = True
-            out_newly_done[b] = True
+                nh, g = h0 ^ 1, (feas >> (h0 ^ 1) & 1) == 1
         else:
+            nh, g = _random_heading(s, p, b, j, h0, feas, n_feas)
+        new_heading[j] = nh
+        go[j] = 1 if g else 0
+        if g:
+            tgt[j] = (s.dyn_pos[b, j, 0] + _DR[nh + 1]) * W + s.dyn_pos[b, j, 1] + _DC[nh + 1]
+    for j in range(D):  # two obstacles entering one cell: the lower index wins
+        won[j] = 1
+        if go[j]:
+            for k in range(j):
+                if go[k] and tgt[k] == tgt[j]:
+                    won[j] = 0
+                    break
+    for j in range(D):
+        if go[j] and won[j]:
+            s.dyn_pos[b, j, 0] = tgt[j] // W
+            s.dyn_pos[b, j, 1] = tgt[j] % W
+            s.heading[b, j] = new_heading[j]
+        occ[s.dyn_pos[b, j, 0] * W + s.dyn_pos[b, j, 1]] |= 4
+
+
+@numba.njit(cache=True, nogil=True)
+def _random_heading(s, p, b, j, h0, feas, n_feas):
+    """(heading, goes) of random-walk obstacle j: turn with turn_prob, else keep h0; an
+    infeasible wish takes a uniform feasible heading (feas: bit h = heading h is free)."""
+    key = (p.seed, s.world_id[b], s.episode[b], s.t[b], j)
+    want = h0
+    if keyed_uniform6(*key, 0) < np.float32(p.turn_prob):
+        u_head = keyed_uniform6(*key, 1)
+        want = (h0 + 1 + min(np.int64(u_head * np.float32(3)), 2)) % 4
+    if feas >> want & 1:
+        return want, True
+    u_pick = keyed_uniform6(*key, 2)
+    pick = min(np.int64(u_pick * np.float32(n_feas)), max(n_feas - 1, 0))
+    rank = -1
+    for h in range(4):
+        if feas >> h & 1:
+            rank += 1
+            if rank == pick:
+                return h, True
+    return 0, n_feas > 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _move_robots(s, b, occ, lanes, out):
+    """Robot moves of world b: collisions with the obstacles' cells at t+1 (occ bit 4), then
+    robot-robot conflicts to a fixpoint (dynamics.resolve_robot_moves). lanes: 1 actions,
+    4 cells at t, 5 targets, 6 scratch. Returns (collisions, blocked moves)."""
+    W = s.static.shape[2]
+    N = s.robot_pos.shape[1]
+    act, cur, rt, revert = lanes[1], lanes[4], lanes[5], lanes[6]
+    for i in range(N):
+        cur[i] = s.robot_pos[b, i, 0] * W + s.robot_pos[b, i, 1]
+        a = act[i]
+        rt[i] = (s.robot_pos[b, i, 0] + _DR[a]) * W + s.robot_pos[b, i, 1] + _DC[a]
+        if a != 0 and occ[rt[i]] & 4:
+            out.collision[b, i] = True
+            rt[i] = cur[i]
+        out.blocked[b, i] = rt[i] != cur[i]  # wants to move; "blocked" once held back
+    if N > 1:
+        for _ in range(N + 1):
+            any_revert = False
             for i in range(N):
-                visited[b, i, robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] = True
+                revert[i] = 0
+                if rt[i] == cur[i]:
+                    continue
+                for k in range(N):
+                    if k != i and (rt[k] == rt[i] or (rt[i] == cur[k] and cur[i] == rt[k])):
+                        revert[i] = 1
+                        any_revert = True
+                        break
+            if not any_revert:
+                break
+            for i in range(N):
+                if revert[i]:
+                    rt[i] = cur[i]
+    n_coll = 0
+    n_block = 0
+    for i in range(N):
+        out.blocked[b, i] = out.blocked[b, i] and rt[i] == cur[i]
+        moved = rt[i] != cur[i]
+        out.moved[b, i] = moved
+        out.action[b, i] = act[i] if moved else 0
+        s.robot_pos[b, i, 0] = rt[i] // W
+        s.robot_pos[b, i, 1] = rt[i] % W
+        n_coll += out.collision[b, i]
+        n_block += out.blocked[b, i]
+    return n_coll, n_block
+
+
+@numba.njit(cache=True, nogil=True)
+def _sense(s, radius, b, occ, cells, out):
+    """Shared map of world b (dynamics.sense) and its frontiers, in one pass over the windows.
+
+    A cell sensed for the first time is written with bit 4 set until every window is done,
+    so that a robot counts as new the cells no window held before this step (out.new_cells);
+    cells [2, K] lists the first-time cells and the cells whose value flipped. Frontiers can
+    only change at those cells and at the neighbours of first-time cells."""
+    _, H, W = s.static.shape
+    first, flipped = cells[0], cells[1]
+    n_first = 0
+    n_flip = 0
+    for i in range(s.robot_pos.shape[1]):
+        r0 = s.robot_pos[b, i, 0]
+        c0 = s.robot_pos[b, i, 1]
+        cnt = 0
+        for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
+            for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
+                k = s.known[b, r, c]
+                if k == 0:
+                    v = 2 if (s.static[b, r, c] or occ[r * W + c] & 4) else 1
+                    s.known[b, r, c] = v | 4
+                    first[n_first] = r * W + c
+                    n_first += 1
+                    cnt += 1
+                elif k & 4:
+                    cnt += 1
+                else:
+                    v = 2 if (s.static[b, r, c] or occ[r * W + c] & 4) else 1
+                    if k != v:
+                        s.known[b, r, c] = v
+                        flipped[n_flip] = r * W + c
+                        n_flip += 1
+        out.new_cells[b, i] = cnt
+    s.known_count[b] += n_first
+    for q in range(n_first):
+        s.known[b, first[q] // W, first[q] % W] &= 3
+    for q in range(n_flip):
+        _update_frontier(s, b, flipped[q] // W, flipped[q] % W, H, W)
+    for q in range(n_first):
+        r, c = first[q] // W, first[q] % W
+        _update_frontier(s, b, r, c, H, W)
+        if r > 0:
+            _update_frontier(s, b, r - 1, c, H, W)
+        if r < H - 1:
+            _update_frontier(s, b, r + 1, c, H, W)
+        if c > 0:
+            _update_frontier(s, b, r, c - 1, H, W)
+        if c < W - 1:
+            _update_frontier(s, b, r, c + 1, H, W)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _update_frontier(s, b, r, c, H, W):
+    f = _is_frontier(s.known, b, r, c, H, W)
+    if f != s.frontier[b, r, c]:
+        s.frontier_count[b] += 1 if f else -1
+        s.frontier[b, r, c] = f
+
+
+@numba.njit(cache=True, nogil=True)
+def _clear_occupancy(s, b, occ, old, cur):
+    """Back to all zero: the obstacles' cells at t (old) and t+1, the robots' at t (cur)."""
+    W = s.static.shape[2]
+    for j in range(s.dyn_pos.shape[1]):
+        occ[old[j]] = 0
+        occ[s.dyn_pos[b, j, 0] * W + s.dyn_pos[b, j, 1]] = 0
+    for i in range(s.robot_pos.shape[1]):
+        occ[cur[i]] = 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _bookkeeping(s, T, b, n_coll, n_block, out):
+    """t, collision and blocked counters, coverage, done / success, visited cells, reached."""
+    _, H, W = s.static.shape
+    N = s.robot_pos.shape[1]
+    s.t[b] += 1
+    s.collisions[b] += n_coll
+    s.blocked[b] += n_block
+    s.coverage[b, min(s.t[b], T)] = np.float32(s.known_count[b]) / np.float32(H * W)
+    explored = s.frontier_count[b] == 0
+    if explored:
+        s.success[b] = True
+    if explored or s.t[b] >= T:
+        s.done[b] = True
+        out.newly_done[b] = True
+    else:
         for i in range(N):
-            out_reached[b, i] = (
-                robot_pos[b, i, 0] == goals[b, i, 0] and robot_pos[b, i, 1] == goals[b, i, 1]
-            )
+            s.visited[b, i, s.robot_pos[b, i, 0] * W + s.robot_pos[b, i, 1]] = True
+    for i in range(N):
+        out.reached[b, i] = (
+            s.robot_pos[b, i, 0] == s.goals[b, i, 0] and s.robot_pos[b, i, 1] == s.goals[b, i, 1]
+        )
 
 
 def _observation_kernel(
@@ -513,7 +578,7 @@ def _nearest_frontier_kernel(frontier, robot_pos, need, out_goals):
                 out_goals[b, i, 1] = -1
 
 
-step_kernel = _dispatch(_step_kernel, _worlds_or_robots(5))
-observation_kernel = _dispatch(_observation_kernel, _worlds_or_robots(2))
-action_mask_kernel = _dispatch(_action_mask_kernel)
-nearest_frontier_kernel = _dispatch(_nearest_frontier_kernel)
+step_kernel = _dispatch(_step_kernel, "s.robot_pos")
+observation_kernel = _dispatch(_observation_kernel, "robot_pos")
+action_mask_kernel = _dispatch(_action_mask_kernel, "robot_pos", per_robot=False)
+nearest_frontier_kernel = _dispatch(_nearest_frontier_kernel, "robot_pos", per_robot=False)

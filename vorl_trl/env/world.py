@@ -10,7 +10,14 @@ import torch
 
 from vorl_trl.env import dynamics as dyn
 from vorl_trl.env.config import ConfigError, EnvConfig, check_explorable, check_seed, resolve_device
-from vorl_trl.env.kernels import action_mask_kernel, step_kernel
+from vorl_trl.env.kernels import (
+    StepOut,
+    StepParams,
+    StepState,
+    StepWork,
+    action_mask_kernel,
+    step_kernel,
+)
 from vorl_trl.env.maps import generate_world, map_with_info
 
 
@@ -95,8 +102,7 @@ class World:
         self.frontier_count = torch.zeros(B, dtype=torch.long, device=dev)
         self.known_count = torch.zeros(B, dtype=torch.long, device=dev)
         self._mask: torch.Tensor | None = None  # cached action mask of the current state
-        self._scratch = np.zeros((B, H * W), dtype=np.int8)  # numba kernel's occupancy grid
-        self._work = np.zeros((B, 8, max(N, D, 1)), dtype=np.int64)  # numba kernel's workspace
+        self._work = _step_work(B, N, D, H, W, cfg.sense_radius)  # the numba kernel's workspace
         self.reset()
 
     # ------------------------------------------------------------------ reset
@@ -213,8 +219,7 @@ class World:
             setattr(out, name, getattr(self, name)[index].clone())
         out.B = int(index.numel())
         out._mask = None
-        out._scratch = np.zeros((out.B, self.H * self.W), dtype=np.int8)
-        out._work = np.zeros((out.B, 8, max(self.N, self.D, 1)), dtype=np.int64)
+        out._work = _step_work(out.B, self.N, self.D, self.H, self.W, self.cfg.sense_radius)
         return out
 
     def robot_occ(self) -> torch.Tensor:
@@ -261,60 +266,24 @@ class World:
 
     def _step_numba(self, actions: torch.Tensor) -> StepInfo:
         B, N = self.B, self.N
-        out = {
-            k: torch.zeros(B, N, dtype=torch.bool)
-            for k in ("moved", "collision", "blocked", "reached")
-        }
-        executed = torch.zeros(B, N, dtype=torch.long)
-        new_cells = torch.zeros(B, N, dtype=torch.long)
-        newly_done = torch.zeros(B, dtype=torch.bool)
+        info = StepInfo(
+            action=torch.empty(B, N, dtype=torch.long),
+            moved=torch.empty(B, N, dtype=torch.bool),
+            collision=torch.empty(B, N, dtype=torch.bool),
+            blocked=torch.empty(B, N, dtype=torch.bool),
+            reached=torch.empty(B, N, dtype=torch.bool),
+            new_cells=torch.empty(B, N, dtype=torch.long),
+            newly_done=torch.empty(B, dtype=torch.bool),
+        )
         c = self.cfg
-        step_kernel(
-            self.static.numpy(),
-            self.known.numpy(),
-            self.frontier.numpy(),
-            self.frontier_count.numpy(),
-            self.known_count.numpy(),
-            self.robot_pos.numpy(),
-            self.dyn_pos.numpy(),
-            self.dyn_heading.numpy(),
-            self.dyn_phase.numpy(),
-            self.t.numpy(),
-            self.episode.numpy(),
-            self.world_id.numpy(),
-            self.done.numpy(),
-            self.success.numpy(),
-            self.visited.numpy(),
-            self.coverage.numpy(),
-            self.collisions.numpy(),
-            self.blocked.numpy(),
-            actions.long().contiguous().numpy(),
-            self.seed,
-            c.speed,
-            c.turn_prob,
-            c.pattern == "patrol",
-            c.sense_radius,
-            self.T,
-            self._scratch,
-            self._work,
-            executed.numpy(),
-            out["moved"].numpy(),
-            out["collision"].numpy(),
-            out["blocked"].numpy(),
-            out["reached"].numpy(),
-            new_cells.numpy(),
-            newly_done.numpy(),
-            self.goals.contiguous().numpy(),
-        )
-        return StepInfo(
-            executed,
-            out["moved"],
-            out["collision"],
-            out["blocked"],
-            out["reached"],
-            new_cells,
-            newly_done,
-        )
+        state = StepState(
+            **{f: getattr(self, "dyn_" + f if f in ("heading", "phase") else f).numpy()
+               for f in StepState._fields}
+        )  # fmt: skip
+        params = StepParams(self.seed, c.speed, c.turn_prob, c.pattern == "patrol", c.sense_radius, self.T)
+        out = StepOut(**{f: getattr(info, f).numpy() for f in StepOut._fields})
+        step_kernel(state, actions.long().contiguous().numpy(), params, self._work, out)
+        return info
 
     def _step_torch(self, actions: torch.Tensor) -> StepInfo:
         H, W = self.H, self.W
@@ -396,6 +365,16 @@ def _check_map(grid: np.ndarray, components: str = "largest") -> tuple[np.ndarra
     if grid.all():
         raise ConfigError("static_map has no free cell")
     return _keep_largest(grid, components, "static_map"), closed_cells(grid)
+
+
+def _step_work(B: int, N: int, D: int, H: int, W: int, radius: int) -> StepWork:
+    """The numba step kernel's per-world workspace (kernels.StepWork)."""
+    window = (2 * radius + 1) ** 2
+    return StepWork(
+        occ=np.zeros((B, H * W), dtype=np.int8),
+        lanes=np.zeros((B, 8, max(N, D, 1)), dtype=np.int64),
+        cells=np.zeros((B, 2, max(N * window, 1)), dtype=np.int32),
+    )
 
 
 def _occupancy(pos: torch.Tensor, H: int, W: int) -> torch.Tensor:

@@ -1,0 +1,41 @@
+"""The kernels' thread pool: numba's workqueue layer, one worker per core the process may use."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+# one parallel-sized step (PARALLEL_MIN worlds), then what the pool is
+PROBE = """
+import numba, torch
+from vorl_trl.env import EnvConfig, World
+from vorl_trl.env.kernels import PARALLEL_MIN
+from vorl_trl.env.threads import kernel_threads
+w = World(EnvConfig(size=8, robots=2, dynamic_obstacles=1), PARALLEL_MIN, seed=0)
+w.step(torch.zeros(PARALLEL_MIN, 2, dtype=torch.long))
+print(kernel_threads(), numba.threading_layer() if kernel_threads() > 1 else "serial")
+"""
+
+
+def probe(env: dict | None = None, cores: set[int] | None = None) -> list[str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")} | (env or {})
+    pin = (lambda: os.sched_setaffinity(0, cores)) if cores else None
+    out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True,
+                         preexec_fn=pin, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
+def test_threads__workqueue_layer_one_worker_per_allowed_core():
+    assert probe() == [str(min(len(os.sched_getaffinity(0)), os.cpu_count())), "workqueue"]
+    # pinned to one core (taskset -c N): one worker, the serial builds
+    assert probe(cores={min(os.sched_getaffinity(0))}) == ["1", "serial"]
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
+def test_threads__the_environment_wins():
+    assert probe({"NUMBA_THREADING_LAYER": "omp", "NUMBA_NUM_THREADS": "2"}) == ["2", "omp"]
