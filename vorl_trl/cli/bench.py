@@ -33,7 +33,8 @@ def random_feasible(mask: torch.Tensor, generator: torch.Generator) -> torch.Ten
 
 
 def bench_env(
-    size: int, robots: int, dynamic: int, batch: int, seconds: float, device: str, seed: int = 0
+    size: int, robots: int, dynamic: int, batch: int, seconds: float, device: str, seed: int = 0,
+    backend: str = "auto",
 ) -> dict:
     """Step the TorchRL env (auto-resetting finished worlds) for `seconds`; returns throughput."""
     env = make_env(
@@ -43,6 +44,7 @@ def bench_env(
         batch_size=batch,
         seed=seed,
         device=device,
+        backend=backend,
     )
     gen = torch.Generator(device=env.device).manual_seed(seed)
     td = env.reset()
@@ -68,6 +70,7 @@ def bench_env(
         "dynamic": dynamic,
         "batch": batch,
         "device": str(env.device),
+        "backend": env.world.backend,
         "steps": steps,
         "seconds": round(elapsed, 3),
         "env_steps_per_s": round(steps * batch / elapsed, 1),
@@ -289,6 +292,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--repeats", type=int, default=5, help="allocation mode: timed repeats")
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--backend", choices=("auto", "numba", "torch"), default="auto",
+                   help="env mode: the world step's (auto: numba on the CPU, torch elsewhere)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pogema-python", default=None, metavar="PYTHON",
                    help="also time POGEMA (same size and agents, one world) with this interpreter")
@@ -316,7 +321,8 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(result))
         return
     try:
-        result = bench_env(a.size, a.robots, a.dynamic, a.batch, a.seconds, a.device, a.seed)
+        result = bench_env(a.size, a.robots, a.dynamic, a.batch, a.seconds, a.device, a.seed,
+                           a.backend)
     except ConfigError as err:
         _fail(str(err))
     if a.pogema_python:

@@ -168,7 +168,9 @@ def resolve_robot_moves(
             (tgt.unsqueeze(2) == cur.unsqueeze(1)) & (cur.unsqueeze(2) == tgt.unsqueeze(1)) & ~eye
         )
         revert = (same | swap).any(2) & (tgt != cur)
-        if not bool(revert.any()):
+        # on the CPU stop at the fixpoint; elsewhere run every round (a round at the fixpoint
+        # changes nothing) rather than ask the host each time
+        if tgt.device.type == "cpu" and not bool(revert.any()):
             break
         tgt = torch.where(revert, cur, tgt)
     final = torch.stack((tgt // W, tgt % W), dim=-1)

@@ -41,14 +41,17 @@ class ExplorationEnv(EnvBase):
         world_offset: int = 0,
         static_map=None,
         reset_redraws: int = 16,
+        backend: str = "auto",
     ):
         """`reset_redraws`: how many further episodes a world may draw when its reset comes
-        out explored at t = 0 (TorchRL rejects a reset that is done)."""
+        out explored at t = 0 (TorchRL rejects a reset that is done). `backend`: the world's
+        and the observation's ("auto": numba kernels on the CPU, tensor functions elsewhere)."""
         dev = resolve_device(device)
         # the world first: it validates every argument before TorchRL sees one
         world = World(
-            cfg, batch_size, seed=seed, device=dev, world_offset=world_offset, static_map=static_map
-        )
+            cfg, batch_size, seed=seed, device=dev, world_offset=world_offset,
+            static_map=static_map, backend=backend,
+        )  # fmt: skip
         super().__init__(device=dev, batch_size=torch.Size([batch_size]))
         self.cfg = cfg
         self.world = world
@@ -102,7 +105,7 @@ class ExplorationEnv(EnvBase):
         w = self.world
         window, goal_vec = local_observation(
             w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs, w.visited,
-            extras=self.cfg.obs_extras,
+            backend=w.backend, extras=self.cfg.obs_extras,
         )
         mask = w.action_mask()  # [B, N, 5]
         self._action_leaf.update_mask(mask)
@@ -186,10 +189,12 @@ def make_env(
     device: str | torch.device = "cpu",
     goal_provider: GoalProvider | None = None,
     static_map=None,
+    backend: str = "auto",
     **more,
 ) -> ExplorationEnv:
     """The exploration env of B=`batch_size` worlds; `more` are further `EnvConfig` fields,
-    `static_map` an optional [H, W] bool array (True = obstacle) shared by every world.
+    `static_map` an optional [H, W] bool array (True = obstacle) shared by every world,
+    `backend` the world step's (World, "auto": numba on the CPU, tensor functions elsewhere).
     ConfigError (one line) on a bad argument: a wrong type, a value out of range, a misspelt
     keyword, a world with nothing to explore."""
     valid = [f for f in EnvConfig.__dataclass_fields__ if f not in ("size", "robots", "dynamic_obstacles")]
@@ -197,7 +202,7 @@ def make_env(
     if unknown:
         raise ConfigError(
             f"make_env: unknown keyword {unknown[0]!r}; valid: size, robots, dynamic_obstacles, "
-            f"batch_size, seed, device, goal_provider, static_map, {', '.join(valid)}"
+            f"batch_size, seed, device, goal_provider, static_map, backend, {', '.join(valid)}"
         )
     cfg = EnvConfig(size=size, robots=robots, dynamic_obstacles=dynamic_obstacles, **more)
     return ExplorationEnv(
@@ -207,4 +212,5 @@ def make_env(
         device=device,
         goal_provider=goal_provider,
         static_map=static_map,
+        backend=backend,
     )

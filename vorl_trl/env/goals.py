@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from vorl_trl.env.dynamics import gather_cells, window_cells
+from vorl_trl.env.dynamics import gather_cells
 from vorl_trl.env.kernels import nearest_frontier_kernel
 from vorl_trl.env.world import World
 
@@ -43,7 +43,8 @@ class GoalProvider:
         need = self.due(world)
         if mask is not None:
             need = need & mask.unsqueeze(1)
-        if bool(need.any()):
+        # off the CPU always assign (masked below) rather than ask the host whether to
+        if world.device.type != "cpu" or bool(need.any()):
             if fidelity is None:
                 fidelity = torch.ones(world.B, world.N, device=world.device)
             new = self.assign(world, need, fidelity)
@@ -58,10 +59,9 @@ class GoalProvider:
 class NearestFrontierGoals(GoalProvider):
     """Each robot takes the frontier nearest to it by Manhattan distance (ties: lowest cell index).
 
-    Frontiers usually lie just past the sensed window, so a window of radius R_s + 1 is searched
-    first (any frontier within Manhattan r lies in it); robots without one there fall back to a
-    search over the whole map. With the numba world backend a kernel scans rings of growing
-    distance instead (same result).
+    The tensor path is separable and has no host sync: per map row, the distance to the
+    nearest frontier column (two cumulative scans), then per robot the best row. With the numba
+    world backend a kernel scans rings of growing distance instead (same result).
     """
 
     def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
@@ -71,28 +71,32 @@ class NearestFrontierGoals(GoalProvider):
                 world.frontier.numpy(), world.robot_pos.numpy(), need.numpy(), goals.numpy()
             )
             return goals
-        B, N, H, W = world.B, world.N, world.H, world.W
-        r = world.cfg.sense_radius + 1
-        idx, inside = window_cells(world.robot_pos, r, H, W)  # [B, N*K]
-        is_f = (world.frontier.view(B, -1).gather(1, idx) & inside).view(B, N, -1)
-        off = torch.arange(-r, r + 1, device=world.device).abs()
-        manhattan = (off.view(-1, 1) + off.view(1, -1)).view(-1)  # [K], row-major like idx
-        big = H + W + 1
-        d = torch.where(is_f, manhattan, big)
-        best = d.argmin(2, keepdim=True)
-        found = d.gather(2, best).squeeze(2) <= r
-        cell = idx.view(B, N, -1).gather(2, best).squeeze(2)  # [B, N]
-        goals = torch.where(found.unsqueeze(2), torch.stack((cell // W, cell % W), -1), NO_GOAL)
-        far = need & ~found
-        if bool(far.any()):
-            bi, ni = far.nonzero(as_tuple=True)
-            rows = torch.arange(H, device=world.device).repeat_interleave(W)  # [HW]
-            cols = torch.arange(W, device=world.device).repeat(H)
-            pos = world.robot_pos[bi, ni]  # [M, 2]
-            dist = (pos[:, 0:1] - rows).abs() + (pos[:, 1:2] - cols).abs()  # [M, HW]
-            dist = torch.where(world.frontier.view(B, -1)[bi], dist, big)
-            far_best = dist.argmin(1)
-            has = dist.gather(1, far_best.unsqueeze(1)).squeeze(1) < big
-            far_goal = torch.stack((far_best // W, far_best % W), -1)
-            goals[bi, ni] = torch.where(has.unsqueeze(1), far_goal, NO_GOAL)
-        return goals
+        return nearest_frontier(world.frontier, world.robot_pos, world.goals, need)
+
+
+def nearest_frontier(
+    frontier: torch.Tensor, robot_pos: torch.Tensor, goals: torch.Tensor, need: torch.Tensor
+) -> torch.Tensor:
+    """Manhattan-nearest frontier cell of each robot (ties: lowest flat index), for the robots
+    where need [B, N]; the others keep goals [B, N, 2]; (-1, -1) where a world has none.
+    frontier [B, H, W] bool, robot_pos [B, N, 2] long."""
+    B, H, W = frontier.shape
+    N = robot_pos.shape[1]
+    dev = frontier.device
+    big = H + W + 1
+    cols = torch.arange(W, device=dev).expand(B, H, W)
+    # nearest frontier column at or left / right of each column, per row (none: +-big away)
+    left = torch.where(frontier, cols, -big).cummax(2).values  # [B, H, W]
+    right = torch.where(frontier, cols, 2 * big).flip(2).cummin(2).values.flip(2)
+    take_left = cols - left <= right - cols  # ties: the lower column
+    row_dist = torch.where(take_left, cols - left, right - cols).clamp_max(big)  # [B, H, W]
+    row_col = torch.where(take_left, left, right)
+    c0 = robot_pos[..., 1].unsqueeze(1).expand(B, H, N)  # [B, H, N]
+    d_rows = row_dist.gather(2, c0).transpose(1, 2)  # [B, N, H]
+    rows = torch.arange(H, device=dev)
+    total = (robot_pos[..., :1] - rows).abs() + d_rows  # [B, N, H]
+    best = total.argmin(2, keepdim=True)  # the first minimum: the lowest row
+    col = row_col.gather(2, c0).transpose(1, 2).gather(2, best).squeeze(2)  # [B, N]
+    found = total.gather(2, best).squeeze(2) < big
+    new = torch.where(found.unsqueeze(2), torch.stack((best.squeeze(2), col), -1), NO_GOAL)
+    return torch.where(need.unsqueeze(2), new, goals)

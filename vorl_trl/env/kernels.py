@@ -126,8 +126,8 @@ def _is_frontier(known, b, r, c, H, W):
 # The step kernel's arguments, packed by name (numba types a namedtuple of arrays field by field).
 StepState = namedtuple(
     "StepState",
-    "static known frontier frontier_count known_count robot_pos dyn_pos heading phase t episode "
-    "world_id done success visited coverage collisions blocked goals",
+    "static known frontier frontier_count known_count robot_pos dyn_pos dyn_heading dyn_phase t "
+    "episode world_id done success visited coverage collisions blocked goals",
 )
 StepParams = namedtuple("StepParams", "seed speed turn_prob patrol radius T")
 StepOut = namedtuple("StepOut", "action moved collision blocked reached new_cells newly_done")
@@ -204,12 +204,12 @@ def _move_obstacles(s, p, b, occ, lanes):
     old, new_heading, tgt, go, won = lanes[0], lanes[2], lanes[3], lanes[6], lanes[7]
     moving_threshold = np.float32(1.0 - 1e-6)
     for j in range(D):
-        ph = np.float32(s.phase[b, j] + np.float32(p.speed))
+        ph = np.float32(s.dyn_phase[b, j] + np.float32(p.speed))
         moving = ph >= moving_threshold
         if moving:
             ph = np.float32(ph - np.float32(1.0))
-        s.phase[b, j] = ph
-        h0 = s.heading[b, j]
+        s.dyn_phase[b, j] = ph
+        h0 = s.dyn_heading[b, j]
         new_heading[j] = h0
         go[j] = 0
         tgt[j] = old[j]
@@ -245,7 +245,7 @@ def _move_obstacles(s, p, b, occ, lanes):
         if go[j] and won[j]:
             s.dyn_pos[b, j, 0] = tgt[j] // W
             s.dyn_pos[b, j, 1] = tgt[j] % W
-            s.heading[b, j] = new_heading[j]
+            s.dyn_heading[b, j] = new_heading[j]
         occ[s.dyn_pos[b, j, 0] * W + s.dyn_pos[b, j, 1]] |= 4
 
 
@@ -328,29 +328,30 @@ def _sense(s, radius, b, occ, cells, out):
     only change at those cells and at the neighbours of first-time cells."""
     _, H, W = s.static.shape
     first, flipped = cells[0], cells[1]
+    known, static = s.known[b], s.static[b]
     n_first = 0
     n_flip = 0
     for i in range(s.robot_pos.shape[1]):
         r0 = s.robot_pos[b, i, 0]
         c0 = s.robot_pos[b, i, 1]
+        c_lo, c_hi = max(c0 - radius, 0), min(c0 + radius + 1, W)
         cnt = 0
         for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
-            for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
-                k = s.known[b, r, c]
+            row = r * W
+            for c in range(c_lo, c_hi):
+                k = known[r, c]
+                v = 2 if (static[r, c] or occ[row + c] & 4) else 1
                 if k == 0:
-                    v = 2 if (s.static[b, r, c] or occ[r * W + c] & 4) else 1
-                    s.known[b, r, c] = v | 4
-                    first[n_first] = r * W + c
+                    known[r, c] = v | 4
+                    first[n_first] = row + c
                     n_first += 1
                     cnt += 1
                 elif k & 4:
                     cnt += 1
-                else:
-                    v = 2 if (s.static[b, r, c] or occ[r * W + c] & 4) else 1
-                    if k != v:
-                        s.known[b, r, c] = v
-                        flipped[n_flip] = r * W + c
-                        n_flip += 1
+                elif k != v:
+                    known[r, c] = v
+                    flipped[n_flip] = row + c
+                    n_flip += 1
         out.new_cells[b, i] = cnt
     s.known_count[b] += n_first
     for q in range(n_first):

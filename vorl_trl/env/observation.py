@@ -101,7 +101,7 @@ def window_goal_distance(
     d = _relax(torch.where(goal & has, h, _BIG), passable)  # in-window paths to the goal
     # Goal outside the window, or cut off from the robot inside it: leave by the border.
     exits = d[:, R, R] >= _BIG
-    if bool(exits.any()):
+    if dev.type != "cpu" or bool(exits.any()):  # no host sync off the CPU
         out = _relax(torch.where(border & passable & has, h, _BIG), passable)
         d = torch.where(exits.view(M, 1, 1), out, d)
     centre = d[:, R, R].view(M, 1, 1)

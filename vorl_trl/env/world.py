@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from tensordict import tensorclass
 
 from vorl_trl.env import dynamics as dyn
 from vorl_trl.env.config import ConfigError, EnvConfig, check_explorable, check_seed, resolve_device
@@ -34,18 +35,71 @@ class StepInfo:
     newly_done: torch.Tensor  # [B] bool
 
 
-# every per-world state tensor (leading dimension B), see `World.__init__`
-_BATCHED = ("world_id", "episode", "static", "robot_pos", "dyn_pos", "dyn_heading", "dyn_phase",
-            "known", "goals", "t", "done", "success", "visited", "collisions", "blocked",
-            "coverage", "frontier", "frontier_count", "known_count")  # fmt: skip
+@tensorclass
+class WorldState:
+    """Every per-world state tensor of a `World`, batch [B]. H, W the map, N robots, D dynamic
+    obstacles, T = T_max. Updated in place by the numba step; the torch step replaces some."""
+
+    world_id: torch.Tensor  # [B] long: the setting's world index (seeds the map and the draws)
+    episode: torch.Tensor  # [B] long: episodes drawn by this world (-1 before the first)
+    static: torch.Tensor  # [B, H, W] bool: static obstacles
+    robot_pos: torch.Tensor  # [B, N, 2] long: (row, col)
+    dyn_pos: torch.Tensor  # [B, D, 2] long: dynamic obstacles' (row, col)
+    dyn_heading: torch.Tensor  # [B, D] long: 0 up, 1 down, 2 left, 3 right
+    dyn_phase: torch.Tensor  # [B, D] float32: speed accumulator, a move at >= 1
+    known: torch.Tensor  # [B, H, W] int8: the shared map, 0 unknown, 1 free, 2 occupied
+    goals: torch.Tensor  # [B, N, 2] long: each robot's goal cell, (-1, -1) for none
+    t: torch.Tensor  # [B] long: steps taken this episode
+    done: torch.Tensor  # [B] bool: explored or t = T
+    success: torch.Tensor  # [B] bool: explored
+    visited: torch.Tensor  # [B, N, H*W] bool: cells each robot stood on (kappa)
+    collisions: torch.Tensor  # [B] long: robot-obstacle collisions so far
+    blocked: torch.Tensor  # [B] long: moves held back by robot-robot conflicts so far
+    coverage: torch.Tensor  # [B, T + 1] float32: known fraction after each step
+    frontier: torch.Tensor  # [B, H, W] bool: known-free cells next to an unknown one
+    frontier_count: torch.Tensor  # [B] long
+    known_count: torch.Tensor  # [B] long: known cells
+
+    @classmethod
+    def empty(cls, B: int, N: int, D: int, H: int, W: int, T: int, device, world_offset: int = 0):
+        """The state of B worlds before their first reset."""
+        dev = device
+        zeros = lambda *shape, dtype=torch.long: torch.zeros(*shape, dtype=dtype, device=dev)  # noqa: E731
+        return cls(
+            world_id=torch.arange(B, device=dev) + world_offset,
+            episode=torch.full((B,), -1, dtype=torch.long, device=dev),
+            static=zeros(B, H, W, dtype=torch.bool),
+            robot_pos=zeros(B, N, 2),
+            dyn_pos=zeros(B, D, 2),
+            dyn_heading=zeros(B, D),
+            dyn_phase=zeros(B, D, dtype=torch.float32),
+            known=zeros(B, H, W, dtype=torch.int8),
+            goals=torch.full((B, N, 2), -1, dtype=torch.long, device=dev),
+            t=zeros(B),
+            done=zeros(B, dtype=torch.bool),
+            success=zeros(B, dtype=torch.bool),
+            visited=zeros(B, N, H * W, dtype=torch.bool),
+            collisions=zeros(B),
+            blocked=zeros(B),
+            coverage=zeros(B, T + 1, dtype=torch.float32),
+            frontier=zeros(B, H, W, dtype=torch.bool),
+            frontier_count=zeros(B),
+            known_count=zeros(B),
+            batch_size=[B],
+            device=dev,
+        )
+
+
+_STATE_FIELDS = tuple(WorldState.__dataclass_fields__)
 
 
 class World:
     """B independent worlds stepped as one batch.
 
     World b of this object is world `world_offset + b` of the setting: its map, starts and every
-    random draw of its obstacles depend on (seed, world_offset + b, episode) alone. State tensors
-    are attributes, updated in place by `reset` and `step`; finished worlds are frozen until reset.
+    random draw of its obstacles depend on (seed, world_offset + b, episode) alone. The state is
+    `self.state` (a WorldState), its fields also read and written as attributes (`world.known`);
+    `reset` and `step` update it; finished worlds are frozen until reset.
     """
 
     def __init__(
@@ -65,14 +119,7 @@ class World:
         self.B, self.N, self.D = int(batch_size), cfg.robots, cfg.dynamic_obstacles
         self.H, self.W = cfg.H, cfg.W
         self.seed = check_seed(seed)
-        if backend not in ("auto", "torch", "numba"):
-            raise ConfigError(f"unknown world backend {backend!r}: use auto, torch or numba")
-        if backend == "numba" and self.device.type != "cpu":
-            raise ConfigError("the numba backend runs on the CPU only")
-        # numba on the CPU (kernels.py), the tensor functions elsewhere: identical results.
-        self.backend = "numba" if backend == "auto" and self.device.type == "cpu" else backend
-        if self.backend == "auto":
-            self.backend = "torch"
+        self.backend = resolve_backend(backend, self.device)
         if static_map is None:
             self._base, self.closed_cells = map_with_info(cfg)
         else:
@@ -81,26 +128,8 @@ class World:
             self.H, self.W = self._base.shape
             check_explorable(self.H, self.W, cfg.sense_radius, "env.map" if static_map is None else "static_map")
         self.T = cfg.t_max_for(self.H, self.W)
-        self.world_id = torch.arange(self.B, device=self.device) + world_offset  # [B]
-        self.episode = torch.full((self.B,), -1, dtype=torch.long, device=self.device)  # [B]
         B, N, D, H, W, dev = self.B, self.N, self.D, self.H, self.W, self.device
-        self.static = torch.zeros(B, H, W, dtype=torch.bool, device=dev)
-        self.robot_pos = torch.zeros(B, N, 2, dtype=torch.long, device=dev)
-        self.dyn_pos = torch.zeros(B, D, 2, dtype=torch.long, device=dev)
-        self.dyn_heading = torch.zeros(B, D, dtype=torch.long, device=dev)
-        self.dyn_phase = torch.zeros(B, D, dtype=torch.float32, device=dev)
-        self.known = torch.zeros(B, H, W, dtype=torch.int8, device=dev)
-        self.goals = torch.full((B, N, 2), -1, dtype=torch.long, device=dev)
-        self.t = torch.zeros(B, dtype=torch.long, device=dev)
-        self.done = torch.zeros(B, dtype=torch.bool, device=dev)
-        self.success = torch.zeros(B, dtype=torch.bool, device=dev)
-        self.visited = torch.zeros(B, N, H * W, dtype=torch.bool, device=dev)  # kappa per robot
-        self.collisions = torch.zeros(B, dtype=torch.long, device=dev)
-        self.blocked = torch.zeros(B, dtype=torch.long, device=dev)
-        self.coverage = torch.zeros(B, self.T + 1, dtype=torch.float32, device=dev)
-        self.frontier = torch.zeros(B, H, W, dtype=torch.bool, device=dev)
-        self.frontier_count = torch.zeros(B, dtype=torch.long, device=dev)
-        self.known_count = torch.zeros(B, dtype=torch.long, device=dev)
+        self.state = WorldState.empty(B, N, D, H, W, self.T, dev, world_offset)
         self._mask: torch.Tensor | None = None  # cached action mask of the current state
         self._work = _step_work(B, N, D, H, W, cfg.sense_radius)  # the numba kernel's workspace
         self.reset()
@@ -214,9 +243,7 @@ class World:
         world ids and episodes, so that copies draw the same obstacle randomness (the branch
         probe's counterfactual rollouts)."""
         out = copy.copy(self)
-        index = index.to(self.device)
-        for name in _BATCHED:
-            setattr(out, name, getattr(self, name)[index].clone())
+        out.state = self.state[index.to(self.device)].clone()
         out.B = int(index.numel())
         out._mask = None
         out._work = _step_work(out.B, self.N, self.D, self.H, self.W, self.cfg.sense_radius)
@@ -276,10 +303,8 @@ class World:
             newly_done=torch.empty(B, dtype=torch.bool),
         )
         c = self.cfg
-        state = StepState(
-            **{f: getattr(self, "dyn_" + f if f in ("heading", "phase") else f).numpy()
-               for f in StepState._fields}
-        )  # fmt: skip
+        fields = self.state.to_dict()  # one call: a field read costs ~3 us
+        state = StepState(**{f: fields[f].numpy() for f in StepState._fields})
         params = StepParams(self.seed, c.speed, c.turn_prob, c.pattern == "patrol", c.sense_radius, self.T)
         out = StepOut(**{f: getattr(info, f).numpy() for f in StepOut._fields})
         step_kernel(state, actions.long().contiguous().numpy(), params, self._work, out)
@@ -352,6 +377,32 @@ class World:
             "coverage": self.known_fraction(),
             "steps": self.t.clone(),
         }
+
+
+def resolve_backend(backend: str, device: torch.device) -> str:
+    """The world step's backend: "numba" (kernels.py) on the CPU, the tensor functions ("torch",
+    identical results, no host sync in the step) on any other device; "auto" chooses."""
+    if backend not in ("auto", "torch", "numba"):
+        raise ConfigError(f"unknown world backend {backend!r}: use auto, torch or numba")
+    if backend == "numba" and device.type != "cpu":
+        raise ConfigError("the numba backend runs on the CPU only")
+    if backend == "auto":
+        return "numba" if device.type == "cpu" else "torch"
+    return backend
+
+
+def _state_field(name: str) -> property:
+    def get(self: World) -> torch.Tensor:
+        return getattr(self.state, name)
+
+    def put(self: World, value: torch.Tensor) -> None:
+        setattr(self.state, name, value)
+
+    return property(get, put, doc=f"self.state.{name}")
+
+
+for _name in _STATE_FIELDS:
+    setattr(World, _name, _state_field(_name))
 
 
 def _check_map(grid: np.ndarray, components: str = "largest") -> tuple[np.ndarray, int]:
