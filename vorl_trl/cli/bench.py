@@ -23,7 +23,6 @@ from pathlib import Path
 import torch
 
 from vorl_trl import __version__
-from vorl_trl.cli import USER_OMP_WAIT_POLICY
 from vorl_trl.env import make_env
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.benchmarks import bench_allocation
@@ -36,7 +35,8 @@ def random_feasible(mask: torch.Tensor, generator: torch.Generator) -> torch.Ten
 
 
 def bench_env(
-    size: int, robots: int, dynamic: int, batch: int, seconds: float, device: str, seed: int = 0
+    size: int, robots: int, dynamic: int, batch: int, seconds: float, device: str, seed: int = 0,
+    backend: str = "auto",
 ) -> dict:
     """Step the TorchRL env (auto-resetting finished worlds) for `seconds`; returns throughput."""
     env = make_env(
@@ -46,6 +46,7 @@ def bench_env(
         batch_size=batch,
         seed=seed,
         device=device,
+        backend=backend,
     )
     gen = torch.Generator(device=env.device).manual_seed(seed)
     td = env.reset()
@@ -71,14 +72,26 @@ def bench_env(
         "dynamic": dynamic,
         "batch": batch,
         "device": str(env.device),
+        "backend": env.world.backend,
         "steps": steps,
         "seconds": round(elapsed, 3),
         "env_steps_per_s": round(steps * batch / elapsed, 1),
         "agent_steps_per_s": round(steps * batch * robots / elapsed, 1),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "torch_threads": torch.get_num_threads(),
+        **_kernel_pool(),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "load_1min": round(os.getloadavg()[0], 2),
     }
+
+
+def _kernel_pool() -> dict:
+    """The numba kernels' workers and threading layer (after a first kernel call)."""
+    import numba
+
+    from vorl_trl.env.threads import kernel_threads
+
+    return {"kernel_threads": kernel_threads(), "threading_layer": numba.threading_layer()}
 
 
 # Runs inside POGEMA's own interpreter (it pins numpy<2 and pydantic 1.x): random actions, one world.
@@ -127,12 +140,7 @@ def bench_train(iterations: int, overrides: list[str]) -> dict:
                 fpb = int(o.split("=", 1)[1].replace("_", ""))
         args.append(f"collector.total_frames={iterations * fpb}")
         script = Path(__file__).with_name("train.py")
-        env = dict(os.environ)
-        if USER_OMP_WAIT_POLICY is None:  # the trainer's own default, not this process's
-            env.pop("OMP_WAIT_POLICY", None)
-        done = subprocess.run(
-            [sys.executable, str(script), *args], capture_output=True, text=True, env=env
-        )
+        done = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True)
         if done.returncode:
             raise SystemExit(f"vorl-bench: vorl-train failed: {done.stderr.strip().splitlines()[-1]}")
         metrics = json.loads(Path(tmp, "metrics.json").read_text())
@@ -180,6 +188,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--repeats", type=int, default=5, help="allocation mode: timed repeats")
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--backend", choices=("auto", "numba", "torch"), default="auto",
+                   help="env mode: the world step's (auto: numba on the CPU, torch elsewhere)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--pogema-python", default=None, metavar="PYTHON",
                    help="also time POGEMA (same size and agents, one world) with this interpreter")
@@ -207,7 +217,8 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(result))
         return
     try:
-        result = bench_env(a.size, a.robots, a.dynamic, a.batch, a.seconds, a.device, a.seed)
+        result = bench_env(a.size, a.robots, a.dynamic, a.batch, a.seconds, a.device, a.seed,
+                           a.backend)
     except ConfigError as err:
         _fail(str(err))
     if a.pogema_python:
