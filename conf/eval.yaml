@@ -7,6 +7,7 @@ defaults:
   - executor: random
   - allocator: nearest
   - gate: auto
+  - comm: ideal  # comm=limited: per-robot maps over a limited channel (issue 17)
   - _self_
   - override hydra/help: vorl  # --help lists conf/'s options only
   - override hydra/job_logging: vorl  # stdout: one line per run; the job's .log: all

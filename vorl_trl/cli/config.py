@@ -28,6 +28,7 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBase
 from vorl_trl import __version__
 from vorl_trl.allocation import ALLOCATOR_CONFIGS
 from vorl_trl.cli.rundir import initialize_conf
+from vorl_trl.env.comm import CommConfig
 from vorl_trl.env.config import ConfigError, EnvConfig
 from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
 from vorl_trl.execution.gate import GateConfig
@@ -150,6 +151,7 @@ def register_configs() -> None:
     cs.store(name="eval_schema", node=EvalConfig)
     cs.store(group="env", name="env_schema", node=EnvConfig)
     cs.store(group="gate", name="gate_schema", node=GateConfig)
+    cs.store(group="comm", name="comm_schema", node=CommConfig)
     for group, options in GROUP_SCHEMAS.items():
         for name, node in options.items():
             cs.store(group=group, name=f"{name}_schema", node=node)

@@ -38,11 +38,11 @@ class GoalProvider:
     def update(
         self, world: World, fidelity: torch.Tensor | None = None, mask: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """Reassign the due robots (of the worlds where mask [B] is True) in place on
-        `world.goals`; returns the goals [B, N, 2]."""
+        """Reassign the due robots (of the worlds where mask [B] is True, or the robots where
+        mask [B, N] is) in place on `world.goals`; returns the goals [B, N, 2]."""
         need = self.due(world)
         if mask is not None:
-            need = need & mask.unsqueeze(1)
+            need = need & (mask if mask.dim() == 2 else mask.unsqueeze(1))
         if bool(need.any()):
             if fidelity is None:
                 fidelity = torch.ones(world.B, world.N, device=world.device)

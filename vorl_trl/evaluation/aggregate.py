@@ -60,6 +60,13 @@ _SCALARS = (
     "wall_s_per_step",
 )
 
+# Per-episode metrics of comm=limited (vorl_trl.env.comm.COUNTS and redundant_share): messages
+# sent and lost ((sender, receiver) pairs in range, directly or relayed), cells sent, cells a
+# robot observed that were new to it but known to the team (redundant coverage due to stale
+# maps), new-to-itself cells, and reassignments to a goal a teammate holds (conflicting claims).
+EXTRA_SCALARS = ("messages_sent", "messages_lost", "cells_sent", "redundant_cells",
+                 "own_new_cells", "conflicting_claims", "redundant_share")  # fmt: skip
+
 
 @dataclass
 class Setting:
@@ -105,6 +112,9 @@ def episode_metrics(result: RolloutResult) -> list[dict[str, Any]]:
                 "device": result.device,
             }
         )
+        for key, values in result.extra.items():  # comm=limited: the channel's counts
+            value = values[b]
+            out[-1][key] = float(value) if np.issubdtype(values.dtype, np.floating) else int(value)
     return out
 
 
@@ -122,6 +132,9 @@ def summarize(values: Any) -> dict[str, float]:
 def aggregate(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """metric -> summarize() over the episodes; `el_success` over the successful ones only."""
     agg = {key: summarize([e[key] for e in episodes]) for key in _SCALARS}
+    for key in EXTRA_SCALARS:  # present for comm=limited only
+        if episodes and key in episodes[0]:
+            agg[key] = summarize([e[key] for e in episodes])
     agg["el_success"] = summarize([e["t_star"] for e in episodes if e["success"]])
     return agg
 

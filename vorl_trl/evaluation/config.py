@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from vorl_trl.env.comm import CommConfig
 from vorl_trl.env.config import (
     ConfigError,
     EnvConfig,
@@ -155,6 +156,12 @@ class EvalConfig:
     executor: Any = None
     allocator: Any = None
     gate: GateConfig = field(default_factory=lambda: GateConfig(name="auto"))
+    # the robots' communication (comm=ideal: the shared map of SPEC 1; comm=limited: per-robot
+    # maps and a channel, vorl_trl.env.comm)
+    comm: CommConfig = field(default_factory=CommConfig)
+    # comm=limited: also record each robot's map (`robot_known` [T+1, N, H, W] int8) in the
+    # SPEC 7 records (large)
+    record_robot_maps: bool = False
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
     def __post_init__(self) -> None:
@@ -185,6 +192,12 @@ class EvalConfig:
                 if isinstance(value, (int, float)) and not isinstance(value, bool):
                     check_range(f"{group}.{name}", value, lo, hi, lo_open=lo_open)
         check_gate_config(self.gate)
+        self.comm.validate()
+        if self.record_robot_maps and not self.comm.limited:
+            raise ConfigError(
+                "record_robot_maps=true needs comm=limited (with comm=ideal every robot's map is "
+                "the recorded `known`)"
+            )
         self._resolve_gate()  # and env.stale_marks=auto
         return self
 

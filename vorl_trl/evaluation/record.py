@@ -36,6 +36,12 @@ RECORD_SPEC: dict[str, tuple[type, tuple[str, ...]]] = {
     "collisions": (np.bool_, ("T", "N")),
 }
 
+# Optional arrays, checked when present: each robot's map M^i_t (comm=limited with
+# record_robot_maps=true; `known` stays the union, the shared map of SPEC 1).
+OPTIONAL_RECORD: dict[str, tuple[type, tuple[str, ...]]] = {
+    "robot_known": (np.int8, ("T1", "N", "H", "W")),
+}
+
 
 def json_ready(obj: Any) -> Any:
     """Replace NaN/inf floats by None and numpy scalars by Python ones, recursively."""
@@ -71,7 +77,8 @@ def check_record(arrays: dict[str, np.ndarray]) -> dict[str, int]:
         "W": W,
         "2": 2,
     }
-    for key, (dtype, dims) in RECORD_SPEC.items():
+    spec = {**RECORD_SPEC, **{k: v for k, v in OPTIONAL_RECORD.items() if k in arrays}}
+    for key, (dtype, dims) in spec.items():
         a = arrays[key]
         want = tuple(sizes[d] for d in dims)
         if a.dtype != dtype or a.shape != want:

@@ -49,6 +49,8 @@ class RolloutResult:
     device: str
     robots: int  # N
     records: list[dict[str, np.ndarray]] = field(default_factory=list)  # SPEC 7 arrays, first K
+    # further per-episode metrics [B] (comm=limited: the channel's counts, evaluation/comm.py)
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def _snapshot(world: World, k: int) -> dict[str, torch.Tensor]:

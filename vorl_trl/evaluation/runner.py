@@ -52,6 +52,8 @@ def setting_of(cfg: EvalConfig, world: World) -> Setting:
     name = f"{tag}_n{world.N}_d{world.D}_{cfg.allocator.name}_{cfg.executor.name}"
     if gate != "none":
         name += f"_{gate}"
+    if cfg.comm.limited:
+        name += f"_{cfg.comm.tag()}"
     return Setting(
         setting=name,
         map_size=str(H) if H == W else f"{H}x{W}",
@@ -148,7 +150,17 @@ def memory_estimate(cfg: EvalConfig) -> int:
     H, W = grid.shape if grid is not None else (cfg.env.H, cfg.env.W)
     cells = cfg.runs * H * W
     steps = cfg.runs * (cfg.env.t_max_for(H, W) + 1) * 8 * 4  # per-step per-world series
-    return cells * (cfg.env.robots * BYTES_PER_ROBOT_CELL + BYTES_PER_CELL) + steps
+    need = cells * (cfg.env.robots * BYTES_PER_ROBOT_CELL + BYTES_PER_CELL) + steps
+    if cfg.comm.limited:
+        need += cells * cfg.env.robots * comm_bytes_per_robot_cell(cfg.comm.delay)
+    return need
+
+
+def comm_bytes_per_robot_cell(delay: int) -> int:
+    """comm=limited's bytes per robot and cell: the map, stamp and outbox rank (5), delay + 1
+    message slots (value, stamp and the numba lists' cell index: 7 each), the robot views of
+    the allocator (frontiers, routable cells and their temporaries: 8)."""
+    return 5 + 7 * (delay + 1) + 8
 
 
 def available_memory(device: torch.device) -> int | None:
@@ -213,12 +225,30 @@ def run_setting(
     (executor, allocator) `check(cfg)` returned, to skip building them again."""
     world, allocator, executor = prepare(cfg, built)
     show = cfg.progress if progress is None else progress
+    channel = None
+    if cfg.comm.limited:  # comm=ideal takes the shared map's path untouched
+        from vorl_trl.evaluation.comm import wrap
+
+        keep = min(cfg.record, cfg.runs) if cfg.record_robot_maps else 0
+        allocator, executor, channel = wrap(cfg.comm, world, cfg.seed, allocator, executor, keep)
     result = rollout(world, allocator, executor, record=cfg.record, progress=show)
+    if channel is not None:
+        attach_comm(result, channel)
     out = summarize_setting(cfg, setting_of(cfg, world), result, Path(out_dir))
     if cfg.env.map is not None:  # the map the worlds were given, as it was used
         out.entry["map"] = {"map": cfg.env.map, "height": world.H, "width": world.W,
                             "closed_free_cells": int(world.closed_cells)}  # fmt: skip
     return out
+
+
+def attach_comm(result: RolloutResult, channel: Any) -> None:
+    """The channel's per-episode counts into `result.extra`, and each robot's map (when the
+    channel kept them: record_robot_maps) into the records as `robot_known` [T+1, N, H, W]."""
+    result.extra.update({k: v.cpu().numpy() for k, v in channel.episode_metrics().items()})
+    if channel.history and result.records:
+        maps = torch.stack(channel.history, 1).cpu().numpy()  # [k, S+1, N, H, W]
+        for b, rec in enumerate(result.records):
+            rec["robot_known"] = maps[b, : rec["robot_pos"].shape[0]].astype("int8")
 
 
 def summarize_setting(
@@ -242,6 +272,8 @@ def summarize_setting(
         "step_wall_s": result.step_wall.tolist(),
         "episodes": episodes,
     }
+    if cfg.comm.limited:
+        entry["comm"] = asdict(cfg.comm)
     return SettingOutput(setting, row, entry, records)
 
 

@@ -57,6 +57,11 @@ METRICS: dict[str, Metric] = {
     "blocked": Metric("blocked", "Blocked", "blocked", None, None, 1),
     "switches": Metric("switches", "Sw.", "switches", None, None, 1),
     "final_coverage": Metric("coverage (%)", r"Cov. (\%)", "final_coverage", None, None, 1, 100.0),
+    # comm=limited (vorl_trl.evaluation.aggregate.EXTRA_SCALARS)
+    "redundant": Metric("redundant (%)", r"Red. (\%)", "redundant_share", None, None, 1, 100.0),
+    "conflicts": Metric("conflicts", "Confl.", "conflicting_claims", None, None, 1),
+    "messages_sent": Metric("msgs sent", "Sent", "messages_sent", None, None, 0),
+    "messages_lost": Metric("msgs lost", "Lost", "messages_lost", None, None, 0),
 }
 
 

@@ -23,11 +23,15 @@ def crowding(robot_pos: torch.Tensor, radius: int) -> torch.Tensor:
 
 def unknown_ratio(known: torch.Tensor, centre: torch.Tensor, radius: int) -> torch.Tensor:
     """Share of unknown cells among the on-grid cells of the Chebyshev window around centre
-    [B, N, 2] (features 5 and 6). [B, N]"""
-    B, H, W = known.shape
+    [B, N, 2] (features 5 and 6), on known [B, H, W] or on robot i's own map [B, N, H, W]. [B, N]"""
+    B, H, W = known.shape[0], known.shape[-2], known.shape[-1]
     N = centre.shape[1]
     idx, inside = window_cells(centre.clamp_min(0), radius, H, W)
-    unk = (known.view(B, -1).gather(1, idx) == UNKNOWN) & inside
+    if known.dim() == 4:
+        cells = known.reshape(B, N, H * W).gather(2, idx.view(B, N, -1)).view(B, -1)
+    else:
+        cells = known.view(B, -1).gather(1, idx)
+    unk = (cells == UNKNOWN) & inside
     return unk.view(B, N, -1).sum(-1).float() / inside.view(B, N, -1).sum(-1).clamp_min(1).float()
 
 
@@ -63,7 +67,10 @@ def gate_features(
     has_goal = world.goals[..., 0] >= 0
     reachable = has_goal & (dist_to_goal < UNREACHABLE)
     dist = torch.where(reachable, dist_to_goal.float() / (world.H + world.W), 1.0).clamp(0, 1)
-    unknown_goal = torch.where(has_goal, unknown_ratio(world.known, world.goals, r), 1.0)
+    # the goal's window on the robot's own map (comm=limited: `robot_known` [B, N, H, W]);
+    # the robot's window is the same on every map that holds what it sees now
+    own_map = getattr(world, "robot_known", world.known)
+    unknown_goal = torch.where(has_goal, unknown_ratio(own_map, world.goals, r), 1.0)
     return torch.stack(
         (
             crowding(world.robot_pos, interaction_radius),

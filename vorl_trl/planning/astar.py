@@ -61,7 +61,8 @@ def goal_distances(
 ) -> torch.Tensor:
     """BFS distance to each robot's goal from the robot's cell and its 4 neighbours.
 
-    free [B, H, W] bool traversable cells; robot_pos, goals [B, N, 2] long; valid [B, N] bool
+    free [B, H, W] bool traversable cells, or [B, N, H, W]: robot i's own map (comm=limited);
+    robot_pos, goals [B, N, 2] long; valid [B, N] bool
     (False: no plan wanted). With `block_radius` r, teammates within Chebyshev r of robot i are
     not traversable for robot i (the goal cell stays traversable). Returns [B, N, 5] int32:
     distance at the robot's cell, then at the cells of actions 1..4 (up, down, left, right);
@@ -69,9 +70,23 @@ def goal_distances(
     neighbours whose distance is not smaller than the robot's may be UNREACHABLE with the numba
     backend (its search stops at the robot); entries smaller than the robot's are exact.
     """
-    B, H, W = free.shape
+    B, H, W = free.shape[0], free.shape[-2], free.shape[-1]
     N = robot_pos.shape[1]
     dev = free.device
+    if free.dim() == 4:  # per-robot maps: B * N worlds of one robot, teammates blocked by hand
+        blocked = _teammates_near(robot_pos, block_radius) if block_radius is not None else None
+        one = goal_distances(free.reshape(B * N, H, W), robot_pos.reshape(B * N, 1, 2),
+                             goals.reshape(B * N, 1, 2), valid.reshape(B * N, 1), None, backend)  # fmt: skip
+        if blocked is None:
+            return one.view(B, N, 5)
+        free = free.reshape(B * N, H, W).clone()
+        cells = blocked.view(B * N, N, 2)
+        rows = torch.arange(B * N, device=dev).unsqueeze(1).expand(B * N, N)
+        own_goal = (cells == goals.reshape(B * N, 1, 2)).all(-1)
+        keep = (cells[..., 0] >= 0) & ~own_goal  # the goal cell stays traversable
+        free[rows[keep], cells[..., 0][keep], cells[..., 1][keep]] = False
+        return goal_distances(free, robot_pos.reshape(B * N, 1, 2), goals.reshape(B * N, 1, 2),
+                              valid.reshape(B * N, 1), None, backend).view(B, N, 5)  # fmt: skip
     inb = (goals[..., 0] >= 0) & (goals[..., 0] < H) & (goals[..., 1] >= 0) & (goals[..., 1] < W)
     valid = valid & inb
     if backend == "auto":
