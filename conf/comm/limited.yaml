@@ -11,4 +11,5 @@ loss: 0.0         # probability that a (sender, receiver) link drops one step's 
 relay: false      # forward over chains of in-range links within the step
 bandwidth: null   # changed cells per message (oldest first, the rest queued); null: all
 claim_ttl: 20     # a teammate's last received goal claim is dropped after this many steps
+resync: 10        # every resync steps a robot queues its whole map again (recovers losses); 0: never
 backend: auto     # numba on the CPU, the tensor functions elsewhere (identical results)

@@ -30,6 +30,7 @@ SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=8", "progress=false"]
 SELECT = {  # preset -> (override, settings it keeps)
     "table1": ('experiment.select=["D=8","D=64"]', 20),
     "allocator_scaling": ('experiment.select=["N=4","N=64"]', 8),
+    "comm_robustness": ('experiment.select=["world=40x40/4, R=10, d=5","p=0","p=0.8"]', 6),
 }
 # Extra overrides of the end-to-end runs: MATS-LP's 250 expansion rounds per step are the cost
 # of a benchmark, not of this plumbing test.
@@ -41,6 +42,7 @@ PRESETS = {
     "ablation_coupling": (4, ["table.md", "table.tex", "ablation_coupling.png"], None),
     "allocator_scaling": (20, ["table.md", "table.tex", "allocator_scaling.png"], "42.2"),
     "factory": (2, ["table.md", "table.tex", "factory_coverage.png"], None),
+    "comm_robustness": (96, ["table.md", "table.tex", "comm_robustness.png"], None),
 }
 
 

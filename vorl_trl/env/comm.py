@@ -9,7 +9,9 @@ steps a channel after each sensing update of the world (`CommChannel.step`):
    which are what robot i sees now) with stamp t; a cell whose value changed joins its outbox;
 2. send: each robot broadcasts one message: its position, its goal (claim), its fidelity p and
    the outbox cells with their values and stamps (all of them, or the `bandwidth` oldest ones:
-   first dirtied first, ties by the lower flat index; the rest stay queued);
+   first queued first, ties by the lower flat index; the rest stay queued); every `resync`
+   steps a robot queues its whole map again (the periodic full-map broadcast of map-sharing
+   systems: without it, a lost message or a teammate out of range misses those cells for good);
 3. links: robot j hears robot i when their Chebyshev distance is <= `range` (null: any), and
    the link is not lost: keyed_uniform(seed, world, episode, t, i, j, purpose) >= `loss`, so
    every method meets the same losses whatever the batch; with `relay`, over any chain of such
@@ -40,8 +42,8 @@ from vorl_trl.env.rng import keyed_uniform
 
 COMM_NAMES = ("ideal", "limited")
 LOSS_PURPOSE = 0x434F4D4D  # "COMM": the loss draws' last key word
-# stamps and outbox ranks are int16: 2 T_max + 1 must fit
-MAX_STEPS = 16_383
+# stamps and outbox ranks are int16: 3 T_max + 2 must fit
+MAX_STEPS = 10_000
 
 
 @dataclass
@@ -55,6 +57,7 @@ class CommConfig:
     relay: bool = False  # forward over chains of links within one step
     bandwidth: int | None = None  # changed cells per message (the rest queued); null: all
     claim_ttl: int = 20  # steps after which a teammate's last received claim is dropped
+    resync: int = 10  # every `resync` steps a robot queues its whole map again; 0: never
     backend: str = "auto"  # auto (numba on the CPU), numba, torch
 
     @property
@@ -64,7 +67,7 @@ class CommConfig:
     def validate(self) -> CommConfig:
         if self.name not in COMM_NAMES:
             raise ConfigError(f"unknown comm {self.name!r}: use {' or '.join(COMM_NAMES)}")
-        for key in ("range", "delay", "bandwidth", "claim_ttl"):
+        for key in ("range", "delay", "bandwidth", "claim_ttl", "resync"):
             value = getattr(self, key)
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
                 raise ConfigError(f"comm.{key} must be an integer, got {value!r}")
@@ -79,6 +82,7 @@ class CommConfig:
         if self.bandwidth is not None:
             check_range("comm.bandwidth", self.bandwidth, 1)
         check_range("comm.claim_ttl", self.claim_ttl, 0)
+        check_range("comm.resync", self.resync, 0)
         if not isinstance(self.relay, bool):
             raise ConfigError(f"comm.relay must be true or false, got {self.relay!r}")
         if self.backend not in ("auto", "numba", "torch"):
@@ -97,6 +101,8 @@ class CommConfig:
             parts.append(f"bw{self.bandwidth}")
         if self.claim_ttl != CommConfig.claim_ttl:
             parts.append(f"ttl{self.claim_ttl}")
+        if self.resync != CommConfig.resync:
+            parts.append(f"sync{self.resync}")
         return "-".join(parts)
 
 
@@ -106,7 +112,8 @@ class CommState:
 
     maps: torch.Tensor  # [B, N, HW] int8 M^i (0 unknown, 1 free, 2 occupied)
     stamp: torch.Tensor  # [B, N, HW] int16 step of the value's observation, -1 never
-    rank: torch.Tensor  # [B, N, HW] int16 outbox order 2t (+1 when received), -1 not queued
+    rank: torch.Tensor  # [B, N, HW] int16 outbox order: 3t sensed, 3t + 1 resync, 3t + 2
+    # received at step t (then the flat index); -1 not queued
     team_seen: torch.Tensor  # [B, HW] bool: some robot has observed the cell
     mate_pos: torch.Tensor  # [B, N, N, 2] long: robot i's last received position of j
     mate_goal: torch.Tensor  # [B, N, N, 2] long: ... claim of j ((-1, -1) none)
@@ -329,10 +336,11 @@ def _empty_state(B: int, N: int, HW: int, S: int, backend: str, dev: torch.devic
 # ---------------------------------------------------------------------- the tensor backend
 
 
-def sense_own(st: CommState, world, stepped: torch.Tensor, radius: int) -> None:
+def sense_own(st: CommState, world, stepped: torch.Tensor, radius: int, resync: int = 0) -> None:
     """Phase 1: each robot writes its window of the world's map (what it sees now), stamp t; a
-    changed cell gets outbox rank 2t; counts redundant (new to the robot, known to the team
-    before this step) and own new cells."""
+    changed cell gets outbox rank 3t; counts redundant (new to the robot, known to the team
+    before this step) and own new cells. On a resync step (t % resync == 0) every other known
+    cell joins the outbox too, rank 3t + 1."""
     B, N, HW = st.maps.shape
     H, W = world.H, world.W
     idx, inside = window_cells(world.robot_pos, radius, H, W)  # [B, N*K]
@@ -348,8 +356,12 @@ def sense_own(st: CommState, world, stepped: torch.Tensor, radius: int) -> None:
     changed = win & (st.maps != truth)
     st.maps = torch.where(win, truth, st.maps)
     st.stamp = torch.where(win, t.to(st.stamp.dtype), st.stamp)
-    st.rank = torch.where(changed & (st.rank < 0), (2 * t).to(st.rank.dtype), st.rank)
+    st.rank = torch.where(changed & (st.rank < 0), (3 * t).to(st.rank.dtype), st.rank)
     st.team_seen |= win.any(1)
+    if resync > 0:
+        due = (stepped & (world.t % resync == 0)).view(B, 1, 1)
+        again = due & (st.maps != UNKNOWN) & (st.rank < 0)
+        st.rank = torch.where(again, (3 * t + 1).to(st.rank.dtype), st.rank)
 
 
 def outbox(st: CommState, stepped: torch.Tensor, bandwidth: int | None) -> torch.Tensor:
@@ -403,7 +415,7 @@ def closure(adj: torch.Tensor) -> torch.Tensor:
 def deliver(st: CommState, val, stamp, send_time, dlv, pos, goal, fid, t: torch.Tensor) -> None:
     """Phase 4: messages val/stamp [B, Ns, HW] (stamp -1: not included), sent at send_time [B]
     (-1: none) to dlv [B, Ns, Nr], reach the receivers: newer cells are taken, changed ones get
-    outbox rank 2t + 1; the senders' position, claim and p are kept when newer."""
+    outbox rank 3t + 2; the senders' position, claim and p are kept when newer."""
     B, N, HW = st.maps.shape
     dlv = dlv & (send_time >= 0).view(B, 1, 1)
     key = torch.where(stamp >= 0, stamp.int() * 4 + val.int(), -1)  # [B, Ns, HW]
@@ -421,7 +433,7 @@ def deliver(st: CommState, val, stamp, send_time, dlv, pos, goal, fid, t: torch.
     changed = newer & (bval != st.maps)
     st.maps = torch.where(newer, bval, st.maps)
     st.stamp = torch.where(newer, bstamp.to(st.stamp.dtype), st.stamp)
-    r = (2 * t + 1).view(B, 1, 1).to(st.rank.dtype)
+    r = (3 * t + 2).view(B, 1, 1).to(st.rank.dtype)
     st.rank = torch.where(changed & (st.rank < 0), r, st.rank)
     heard = dlv.transpose(1, 2) & (send_time.view(B, 1, 1) > st.mate_time)  # [B, Nr, Ns]
     st.mate_pos = torch.where(heard.unsqueeze(-1), pos.unsqueeze(1), st.mate_pos)
@@ -434,7 +446,7 @@ def channel_step_torch(st: CommState, world, stepped: torch.Tensor, cfg: CommCon
     """Phases 1-4 of the module docstring on tensors (the reference and device backend)."""
     B = st.maps.shape[0]
     t = world.t
-    sense_own(st, world, stepped, radius)
+    sense_own(st, world, stepped, radius, cfg.resync)
     sel = outbox(st, stepped, cfg.bandwidth)
     dlv, near = links(world.robot_pos, stepped, cfg, keys)
     st.counts[:, 0] += near.flatten(1).sum(1)

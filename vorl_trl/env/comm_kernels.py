@@ -4,7 +4,8 @@ It computes what `comm.channel_step_torch` computes (the tests check equality st
 its work follows the cells that move: the robots' windows, the outbox queue and the message
 lists, instead of dense [B, N, H*W] passes. The outbox is a FIFO per robot (a ring of cell
 indices): a step appends its own-sensing cells in flat order, then its received ones sorted by
-cell, which is the order of the tensor backend's ranks (2t, then 2t + 1, then the cell).
+cell, which is the order of the tensor backend's ranks (3t sensed, 3t + 1 resync, 3t + 2
+received, then the cell).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ def _push(queue, qhead, qlen, b, i, cell, HW):
 
 def _channel_kernel(
     maps, stamp, rank, team_seen, known, robot_pos, goals, fidelity, stepped, t, world_id,
-    episode, seed, purpose, radius, rng, delay, loss, relay, bandwidth, mate_pos, mate_goal,
+    episode, seed, purpose, radius, rng, delay, loss, relay, bandwidth, resync, mate_pos, mate_goal,
     mate_fid, mate_time, counts, slot_time, slot_deliver, slot_pos, slot_goal, slot_fid,
     slot_val, slot_stamp, slot_cell, slot_len, queue, qhead, qlen, best, touched, fresh, near,
     ok, stack,
@@ -71,9 +72,14 @@ def _channel_kernel(
                     if m != v:
                         maps[b, i, cell] = v
                         if rank[b, i, cell] < 0:
-                            rank[b, i, cell] = 2 * tb
+                            rank[b, i, cell] = 3 * tb
                             _push(queue, qhead, qlen, b, i, cell, HW)
                     stamp[b, i, cell] = tb
+            if resync > 0 and tb % resync == 0:  # the whole map again, in flat order
+                for cell in range(HW):
+                    if maps[b, i, cell] != 0 and rank[b, i, cell] < 0:
+                        rank[b, i, cell] = 3 * tb + 1
+                        _push(queue, qhead, qlen, b, i, cell, HW)
         for i in range(N):
             r0 = robot_pos[b, i, 0]
             c0 = robot_pos[b, i, 1]
@@ -195,7 +201,7 @@ def _channel_kernel(
                     if v != maps[b, j, cell]:
                         maps[b, j, cell] = v
                         if rank[b, j, cell] < 0:
-                            rank[b, j, cell] = 2 * tb + 1
+                            rank[b, j, cell] = 3 * tb + 2
                             fresh[b, nq] = cell
                             nq += 1
                     stamp[b, j, cell] = st_
@@ -230,7 +236,7 @@ def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scrat
         n(st.fidelity.contiguous()), n(stepped.contiguous()), n(t), n(world_id), n(episode),
         int(seed), LOSS_PURPOSE, int(radius), -1 if cfg.range is None else int(cfg.range),
         int(cfg.delay), float(cfg.loss), bool(cfg.relay),
-        -1 if cfg.bandwidth is None else int(cfg.bandwidth),
+        -1 if cfg.bandwidth is None else int(cfg.bandwidth), int(cfg.resync),
         n(st.mate_pos), n(st.mate_goal), n(st.mate_fid), n(st.mate_time), n(st.counts),
         n(st.slot_time), n(st.slot_deliver), n(st.slot_pos), n(st.slot_goal), n(st.slot_fid),
         n(st.slot_val), n(st.slot_stamp), n(st.slot_cell), n(st.slot_len), n(st.queue),

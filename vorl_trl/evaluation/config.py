@@ -127,6 +127,7 @@ class ExperimentConfig:
     params: dict[str, Any] = field(default_factory=dict)
     select: list[str] = field(default_factory=list)
     note: str = ""
+    spread: str = "std"  # the table's ± : std over the runs, or ci95 (Student-t half-width)
 
 
 @dataclass

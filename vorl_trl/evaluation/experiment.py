@@ -125,6 +125,8 @@ def check_experiment(exp: ExperimentConfig) -> None:
         if len(set(labels)) != len(labels):
             raise ConfigError(f"experiment axis {axis!r} repeats a label: {labels}")
     selection(exp)
+    if exp.spread not in ("std", "ci95"):
+        raise ConfigError(f"experiment.spread must be std or ci95, got {exp.spread!r}")
     unknown = [m for m in exp.metrics if m not in METRICS]
     for plot in exp.plots:
         unknown += [m for m in plot.metrics if m not in METRICS]
@@ -314,6 +316,7 @@ def write_experiment_json(
         "scale": exp.scale,
         "params": dict(exp.params),
         "note": exp.note,
+        "spread": exp.spread,
         "settings": [{"setting": n, **asdict(s)} for n, s in zip(names, specs, strict=True)],
     }
     return write_json(out_dir / EXPERIMENT_FILE, doc)

@@ -138,9 +138,10 @@ def _pm(mean: float, std: float, digits: int) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
-def ours(setting: RunSetting, metric: Metric) -> tuple[float, float]:
+def ours(setting: RunSetting, metric: Metric, spread: str = "std") -> tuple[float, float]:
+    """(mean, spread) of a metric in the table's unit; spread `std` or `ci95`."""
     agg = setting.aggregate.get(metric.agg) or {}
-    return _num(agg.get("mean")) * metric.factor, _num(agg.get("std")) * metric.factor
+    return _num(agg.get("mean")) * metric.factor, _num(agg.get(spread)) * metric.factor
 
 
 def table_rows(
@@ -161,7 +162,7 @@ def table_rows(
         ref = paper_row(reference, s.paper) if reference is not None else None
         for key in exp["metrics"]:
             m = METRICS[key]
-            cells.append(_pm(*ours(s, m), m.digits))
+            cells.append(_pm(*ours(s, m, exp.get("spread", "std")), m.digits))
             if reference is not None and m.paper_mean:
                 if ref is None:
                     cells.append(DASH)
@@ -177,9 +178,10 @@ def notes(exp: dict[str, Any], settings: list[RunSetting]) -> list[str]:
     out = []
     if exp.get("note"):
         out.append(exp["note"])
+    spread = "the 95 % CI half-width" if exp.get("spread") == "ci95" else "std"
     out.append(
-        "Ours: mean ± std over the runs of each setting (EL over the successful runs; Ω the "
-        "overlap of eq. 1)."
+        f"Ours: mean ± {spread} over the runs of each setting (EL over the successful runs; Ω "
+        "the overlap of eq. 1)."
     )
     if exp.get("reference"):
         out.append(f"Paper: {exp['reference']} (the paper's claims, shown beside ours).")

@@ -50,6 +50,8 @@ CHANNELS = [
     dict(range=4, relay=True, loss=0.2),
     dict(range=6, delay=2, loss=0.5, relay=True, bandwidth=5),
     dict(bandwidth=1, delay=1),
+    dict(range=5, loss=0.5, resync=0),
+    dict(range=5, delay=1, loss=0.5, resync=3, bandwidth=40),
 ]
 
 

@@ -88,7 +88,7 @@ def test_comm__limited_changes_results_and_records_robot_maps(tmp_path):
         assert robot.shape == (sizes["T"] + 1, 3, 16, 16) and robot.dtype == np.int8
         # `known` is the union: a cell is known when some robot knows it
         assert np.array_equal((robot != 0).any(1), arrays["known"] != 0)
-        assert not np.array_equal(robot[-1, 0], arrays["known"][-1])  # robot 0 misses some
+        assert (robot[:, 0] != arrays["known"]).any()  # robot 0 missed some cells at times
         assert "messages_lost" in metrics
     world, allocator, executor = prepare(config("astar_greedy", comm))
     allocator, executor, _ = wrap(comm, world, 10_000, allocator, executor)
@@ -111,7 +111,10 @@ def test_comm__each_robot_is_sent_to_a_frontier_of_its_own_map():
     for _ in range(40):
         allocator.update(world, executor.fidelity(world))
         own = frontiers(channel.state.maps.view(-1, 16, 16)).view(3, 3, 16, 16)
-        has = world.goals[..., 0] >= 0
+        has = (world.goals[..., 0] >= 0) & ~world.done.unsqueeze(1)  # done worlds are frozen
+        approach = allocator.inner.approaching  # [B * N, N]: a goal beside an unreachable frontier
+        if approach is not None:
+            has = has & ~approach.view(3, 3, 3).diagonal(dim1=1, dim2=2)
         b, i = has.nonzero(as_tuple=True)
         g = world.goals[b, i]
         assert bool(own[b, i, g[:, 0], g[:, 1]].all())  # a frontier of robot i's map
