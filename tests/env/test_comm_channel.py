@@ -39,8 +39,9 @@ def roll(comm: CommConfig, runs: int = 4, steps: int = 50, offset: int = 0, seed
 
 def snapshot(world: World, channel: CommChannel) -> list[torch.Tensor]:
     st = channel.state
+    planes = channel.robot_planes(world)  # routable cells, marks seen now, frontiers
     return [x.clone() for x in (st.maps, st.stamp, st.rank, st.team_seen, st.mate_pos,
-                                st.mate_goal, st.mate_time, st.counts)]  # fmt: skip
+                                st.mate_goal, st.mate_time, st.counts, *planes)]  # fmt: skip
 
 
 CHANNELS = [

@@ -166,6 +166,7 @@ class CommChannel:
         self.record = int(record)
         self.history: list[torch.Tensor] = []  # [k, N, H, W] int8 per step (record_robot_maps)
         self._scratch: dict = {}  # the numba kernel's work arrays
+        self._planes: tuple | None = None  # robot_planes of the current step
         self.state = _empty_state(self.B, self.N, self.H * self.W, cfg.delay + 1, backend, dev)
 
     # ------------------------------------------------------------------ stepping
@@ -197,6 +198,7 @@ class CommChannel:
             channel_step(st, world, stepped, cfg, self.radius, keys, self._scratch)
         else:
             channel_step_torch(st, world, stepped, cfg, self.radius, keys)
+        self._planes = None
         if self.record:
             self.history.append(st.maps[: self.record].view(-1, self.N, self.H, self.W).clone())
 
@@ -214,17 +216,38 @@ class CommChannel:
         """[B, N, H, W] int8: each robot's map M^i_t (a view: do not modify)."""
         return self.state.maps.view(self.B, self.N, self.H, self.W)
 
-    def robot_traversable(self, world) -> torch.Tensor:
-        """[B, N, H, W] bool: the cells robot i's planner and allocator may route through: its
-        known-free cells, plus (unless `env.stale_marks=blocked`) the occupied marks of dynamic
-        obstacles that it has no observation of at the current step (stamp < t)."""
+    def robot_planes(self, world) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """([B, N, H, W] bool each, computed once per channel step): `free`, the cells robot i's
+        planner and allocator may route through: its known-free cells, plus (unless
+        `env.stale_marks=blocked`) the occupied marks of dynamic obstacles that it has no
+        observation of at the current step (stamp < t); `now`, the marks it observed at t; and
+        its frontiers."""
+        if self._planes is not None:
+            return self._planes
         st = self.state
-        free = st.maps == FREE
-        if self.passable:
-            static = world.static.view(self.B, 1, -1)
-            stale = (st.maps == OCCUPIED) & ~static & (st.stamp < world.t.view(-1, 1, 1))
-            free = free | stale
-        return free.view(self.B, self.N, self.H, self.W)
+        shape = (self.B, self.N, self.H, self.W)
+        if self.backend == "numba":
+            from vorl_trl.env.comm_kernels import planes_kernel
+
+            free, now, front = (torch.empty(shape, dtype=torch.bool) for _ in range(3))
+            planes_kernel(st.maps.view(shape).numpy(), st.stamp.view(shape).numpy(),
+                          world.static.numpy(), world.t.numpy(), self.passable, free.numpy(),
+                          now.numpy(), front.numpy())  # fmt: skip
+        else:
+            mark = (st.maps == OCCUPIED) & ~world.static.view(self.B, 1, -1)
+            fresh = st.stamp >= world.t.view(-1, 1, 1)
+            free = st.maps == FREE
+            if self.passable:
+                free = free | (mark & ~fresh)
+            now = mark & fresh
+            front = frontiers(st.maps.view(-1, self.H, self.W))
+            free, now, front = free.view(shape), now.view(shape), front.view(shape)
+        self._planes = (free, now, front)
+        return self._planes
+
+    def robot_traversable(self, world) -> torch.Tensor:
+        """[B, N, H, W] bool: robot i's routable cells (see `robot_planes`)."""
+        return self.robot_planes(world)[0]
 
     def allocator_views(self, world) -> RobotViews:
         """Robot i of world b's view as world b * N + i of a batch of B * N (see RobotViews)."""
@@ -255,7 +278,7 @@ class RobotViews:
         self.t, self.done = rep(world.t), rep(world.done)
         self.world_id, self.episode = rep(world.world_id), rep(world.episode)
         self.known = st.maps.view(B * N, H, W)
-        self.frontier = frontiers(self.known)
+        self.frontier = channel.robot_planes(world)[2].view(B * N, H, W)
         eye = torch.eye(N, dtype=torch.bool, device=world.device)  # [i, j]
         self.diagonal = eye.repeat(B, 1)  # [B * N, N]: robot i of view (b, i)
         own_pos = world.robot_pos.unsqueeze(1).expand(B, N, N, 2)
@@ -264,7 +287,6 @@ class RobotViews:
         mates = torch.where(fresh.unsqueeze(-1), st.mate_goal, -1)
         own_goal = world.goals.unsqueeze(1).expand(B, N, N, 2)
         self.goals = torch.where(eye[None, ..., None], own_goal, mates).reshape(B * N, N, 2)
-        self._static = world.static
 
     def traversable(self) -> torch.Tensor:
         """[B * N, H, W] bool: robot i's routable cells (CommChannel.robot_traversable)."""
@@ -272,10 +294,7 @@ class RobotViews:
 
     def dyn_occ(self) -> torch.Tensor:
         """[B * N, H, W] bool: dynamic-obstacle marks robot i observed at this step."""
-        st, N = self.channel.state, self.N
-        static = self._static.view(-1, 1, self.H * self.W)
-        now = (st.maps == OCCUPIED) & ~static & (st.stamp == self.world.t.view(-1, 1, 1))
-        return now.view(self.B, self.H, self.W)
+        return self.channel.robot_planes(self.world)[1].view(self.B, self.H, self.W)
 
     def fidelity(self, fidelity: torch.Tensor | None) -> torch.Tensor:
         """[B * N, N]: robot i's own p now, the teammates' last received p."""

@@ -243,3 +243,32 @@ def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scrat
         n(st.qhead), n(st.qlen), scratch["best"], scratch["touched"], scratch["fresh"],
         scratch["near"], scratch["ok"], scratch["stack"],
     )  # fmt: skip
+
+
+def _planes_kernel(maps, stamp, static, t, passable, free, now, frontier):
+    """Per robot map [B, N, H, W]: free (routable: known-free, or a dynamic-obstacle mark with no
+    observation at t when `passable`), now (a dynamic-obstacle mark observed at t) and frontier
+    (known-free with an unknown 4-neighbour), as `CommChannel.robot_planes` computes them."""
+    B, N, H, W = maps.shape
+    for b in numba.prange(B):
+        tb = t[b]
+        for i in range(N):
+            for r in range(H):
+                for c in range(W):
+                    m = maps[b, i, r, c]
+                    mark = m == 2 and not static[b, r, c]
+                    fresh = stamp[b, i, r, c] >= tb
+                    free[b, i, r, c] = m == 1 or (passable and mark and not fresh)
+                    now[b, i, r, c] = mark and fresh
+                    f = False
+                    if m == 1:
+                        f = (
+                            (r > 0 and maps[b, i, r - 1, c] == 0)
+                            or (r < H - 1 and maps[b, i, r + 1, c] == 0)
+                            or (c > 0 and maps[b, i, r, c - 1] == 0)
+                            or (c < W - 1 and maps[b, i, r, c + 1] == 0)
+                        )
+                    frontier[b, i, r, c] = f
+
+
+planes_kernel = _dispatch(_planes_kernel)
