@@ -69,6 +69,8 @@ def plot_bars(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -> 
 def plot_curves(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -> Path:
     keys, x_axis, series, facet = plot["metrics"], plot["x"], plot["series"], plot["facet"]
     facets = exp["axes"][facet] if facet else [None]
+    if facet:  # the levels that have settings (experiment.select may keep only some)
+        facets = [f for f in facets if any(s.labels[facet] == f for s in settings)] or facets
     lines = exp["axes"][series] if series else [None]
     fig = Figure(figsize=(3.4 * len(keys) + 0.5, 3.0 * len(facets) + 0.4), layout="constrained")
     for r, fv in enumerate(facets):
