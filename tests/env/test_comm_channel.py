@@ -60,9 +60,8 @@ CHANNELS = [
 def test_comm__numba_and_torch_backends_agree_step_by_step(kw):
     got = {}
     for backend in ("torch", "numba"):
-        trace = []
-        roll(limited(backend=backend, **kw), each=lambda w, c: trace.append(snapshot(w, c)))
-        got[backend] = trace
+        got[backend] = trace = []
+        roll(limited(backend=backend, **kw), each=lambda w, c, into=trace: into.append(snapshot(w, c)))
     for t, (a, b) in enumerate(zip(got["torch"], got["numba"], strict=True)):
         for k, (x, y) in enumerate(zip(a, b, strict=True)):
             assert torch.equal(x, y), f"step {t}, state field {k}"

@@ -16,19 +16,13 @@ import torch
 
 from vorl_trl.env.kernels import _dispatch, _fmix32, _mix
 
-_M32 = np.uint64(0xFFFFFFFF)
-
 
 @numba.njit(cache=True)
 def keyed_uniform7(k0, k1, k2, k3, k4, k5, k6):
     """Same value as rng.keyed_uniform(k0, ..., k6) for non-negative keys."""
     h = _fmix32(np.uint64(k0) + np.uint64(0x9E3779B9))
-    h = _mix(h, k1)
-    h = _mix(h, k2)
-    h = _mix(h, k3)
-    h = _mix(h, k4)
-    h = _mix(h, k5)
-    h = _mix(h, k6)
+    for k in (np.int64(k1), np.int64(k2), np.int64(k3), np.int64(k4), np.int64(k5), np.int64(k6)):
+        h = _mix(h, k)
     return np.float32(h >> np.uint64(8)) / np.float32(16777216.0)
 
 
