@@ -28,6 +28,7 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBase
 
 from vorl_trl import __version__
 from vorl_trl.cli.rundir import initialize_conf
+from vorl_trl.env.comm import CommConfig
 from vorl_trl.env.config import ENVS
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS
@@ -135,6 +136,7 @@ def register_configs() -> None:
     for registry in REGISTRIES:
         for name, node in registry.items():
             cs.store(group=registry.group, name=f"{name}_schema", node=node)
+    cs.store(group="comm", name="comm_schema", node=CommConfig)
 
 
 # Hydra flags that take a value (so the next token is not an override) and flags after which
