@@ -14,7 +14,12 @@ import numba
 import numpy as np
 import torch
 
-from vorl_trl.env.kernels import _dispatch, _fmix32, _mix
+from vorl_trl.env.kernels import _dispatch, _fmix32, _mix, parallel_worthwhile
+
+
+def _by_worlds(args) -> bool:
+    """The comm kernels go parallel by the worlds alone (args[0]: maps [B, N, HW] or [B, N, H, W])."""
+    return parallel_worthwhile(args[0].shape[0], 0)
 
 
 @numba.njit(cache=True)
@@ -205,7 +210,7 @@ def _channel_kernel(
                     _push(queue, qhead, qlen, b, j, order[k], HW)
 
 
-channel_kernel = _dispatch(_channel_kernel)
+channel_kernel = _dispatch(_channel_kernel, _by_worlds)
 
 
 def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scratch: dict) -> None:
@@ -265,4 +270,4 @@ def _planes_kernel(maps, stamp, static, t, passable, free, now, frontier):
                     frontier[b, i, r, c] = f
 
 
-planes_kernel = _dispatch(_planes_kernel)
+planes_kernel = _dispatch(_planes_kernel, _by_worlds)
