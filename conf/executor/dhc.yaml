@@ -5,4 +5,3 @@ defaults:
   - dhc_schema
   - _self_
 
-checkpoint: null      # a vorl-train-dhc checkpoint; null = vorl_trl/assets/dhc_policy.pt

@@ -4,4 +4,3 @@ defaults:
   - pico_schema
   - _self_
 
-checkpoint: null      # a vorl-train-dhc algo=pico checkpoint; null = vorl_trl/assets/pico_policy.pt

@@ -127,15 +127,15 @@ def test_dhc_executor__masked_actions_never_chosen(cls):
 
 
 def test_dhc_executor__registered_and_missing_checkpoint_is_one_line(tmp_path):
-    assert EXECUTORS["dhc"] is DhcExecutor and EXECUTORS["pico"] is PicoExecutor
-    from vorl_trl.env.config import ConfigError
+    assert EXECUTORS.cls("dhc") is DhcExecutor and EXECUTORS.cls("pico") is PicoExecutor
+    from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="no checkpoint"):
         DhcExecutor(checkpoint=tmp_path / "none.pt")
 
 
 def test_dhc_net__config_rejects_invalid():
-    from vorl_trl.env.config import ConfigError
+    from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="net.hidden"):
         DhcNetConfig(hidden=0).validate()

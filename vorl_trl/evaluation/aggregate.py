@@ -24,7 +24,6 @@ import csv
 import io
 import json
 import math
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from vorl_trl.evaluation.files import atomic_write
 from vorl_trl.evaluation.record import json_ready
 from vorl_trl.evaluation.rollout import RolloutResult
 
@@ -59,6 +59,13 @@ _SCALARS = (
     "wall_s",
     "wall_s_per_step",
 )
+
+# Per-episode metrics of comm=limited (vorl_trl.env.comm.COUNTS and redundant_share): messages
+# sent and lost ((sender, receiver) pairs in range, directly or relayed), cells sent, cells a
+# robot observed that were new to it but known to the team (redundant coverage due to stale
+# maps), new-to-itself cells, and reassignments to a goal a teammate holds (conflicting claims).
+EXTRA_SCALARS = ("messages_sent", "messages_lost", "cells_sent", "redundant_cells",
+                 "own_new_cells", "conflicting_claims", "redundant_share")  # fmt: skip
 
 
 @dataclass
@@ -105,6 +112,9 @@ def episode_metrics(result: RolloutResult) -> list[dict[str, Any]]:
                 "device": result.device,
             }
         )
+        for key, values in result.extra.items():  # comm=limited: the channel's counts
+            value = values[b]
+            out[-1][key] = float(value) if np.issubdtype(values.dtype, np.floating) else int(value)
     return out
 
 
@@ -122,6 +132,9 @@ def summarize(values: Any) -> dict[str, float]:
 def aggregate(episodes: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     """metric -> summarize() over the episodes; `el_success` over the successful ones only."""
     agg = {key: summarize([e[key] for e in episodes]) for key in _SCALARS}
+    for key in EXTRA_SCALARS:  # present for comm=limited only
+        if episodes and key in episodes[0]:
+            agg[key] = summarize([e[key] for e in episodes])
     agg["el_success"] = summarize([e["t_star"] for e in episodes if e["success"]])
     return agg
 
@@ -151,21 +164,6 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def _atomic_write(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())  # the bytes are on disk before the name points at them
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
 def write_results_csv(path: str | Path, rows: list[dict]) -> Path:
     """results.csv with exactly RESULTS_COLUMNS, written atomically (NaN as an empty cell)."""
     buf = io.StringIO()
@@ -173,9 +171,22 @@ def write_results_csv(path: str | Path, rows: list[dict]) -> Path:
     writer.writerow(RESULTS_COLUMNS)
     for row in rows:
         writer.writerow([_cell(row[col]) for col in RESULTS_COLUMNS])
-    return _atomic_write(Path(path), buf.getvalue())
+    return atomic_write(Path(path), buf.getvalue())
 
 
 def write_json(path: str | Path, obj: Any) -> Path:
     """Strict JSON (NaN -> null), written atomically."""
-    return _atomic_write(Path(path), json.dumps(json_ready(obj), indent=1, allow_nan=False) + "\n")
+    return atomic_write(Path(path), json.dumps(json_ready(obj), indent=1, allow_nan=False) + "\n")
+
+
+def coverage_matrix(episodes: list[dict[str, Any]], length: int | None = None) -> np.ndarray:
+    """[runs, T] coverage of each episode at t = 0..T-1, an ended episode held at its last value
+    (T = the longest episode + 1 unless given)."""
+    curves = [np.asarray(e["coverage"], dtype=np.float64) for e in episodes]
+    T = length or max(len(c) for c in curves)
+    out = np.empty((len(curves), T))
+    for i, c in enumerate(curves):
+        n = min(len(c), T)
+        out[i, :n] = c[:n]
+        out[i, n:] = c[n - 1]
+    return out

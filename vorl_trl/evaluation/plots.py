@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy import stats
 
+from vorl_trl.evaluation.aggregate import coverage_matrix
 from vorl_trl.evaluation.tables import METRICS, Metric, RunSetting, load_run
 
 
@@ -69,6 +70,8 @@ def plot_bars(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -> 
 def plot_curves(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -> Path:
     keys, x_axis, series, facet = plot["metrics"], plot["x"], plot["series"], plot["facet"]
     facets = exp["axes"][facet] if facet else [None]
+    if facet:  # the levels that have settings (experiment.select may keep only some)
+        facets = [f for f in facets if any(s.labels[facet] == f for s in settings)] or facets
     lines = exp["axes"][series] if series else [None]
     fig = Figure(figsize=(3.4 * len(keys) + 0.5, 3.0 * len(facets) + 0.4), layout="constrained")
     for r, fv in enumerate(facets):
@@ -110,8 +113,6 @@ def plot_curves(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -
 
 def new_coverage(episodes: list[dict[str, Any]]) -> np.ndarray:
     """[runs, T] normalised new coverage (c_t - c_0) / (1 - c_0), ended episodes held."""
-    from vorl_trl.evaluation.experiment import coverage_matrix
-
     cov = coverage_matrix(episodes)
     c0 = cov[:, :1]
     return (cov - c0) / np.maximum(1.0 - c0, 1e-12)

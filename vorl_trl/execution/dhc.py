@@ -27,12 +27,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vorl_trl.env.config import ConfigError
 from vorl_trl.env.dynamics import UNKNOWN
 from vorl_trl.env.world import World
+from vorl_trl.errors import ConfigError
 from vorl_trl.integrity import load_verified
 from vorl_trl.planning.distance import UNREACHABLE, distance_fields
-from vorl_trl.planning.executor import REACTIVE, ExecOutput, Executor, register_executor
+from vorl_trl.planning.executor import EXECUTORS, REACTIVE, ExecOutput, Executor
 
 DHC_CHANNELS = ("obstacle", "robots", "h_up", "h_down", "h_left", "h_right")
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
@@ -256,6 +256,7 @@ def load_dhc_net(checkpoint: str | Path | None, algo: str, device="cpu") -> DhcN
 
 
 # ---------------------------------------------------------------------- executors
+@EXECUTORS.register
 @dataclass
 class DhcExecutorConfig:
     """`executor=dhc`: `checkpoint` is a `vorl-train-dhc` checkpoint (null: the shipped one)."""
@@ -263,7 +264,12 @@ class DhcExecutorConfig:
     name: str = "dhc"
     checkpoint: str | None = None
 
+    @staticmethod
+    def associated_class() -> type:
+        return DhcExecutor
 
+
+@EXECUTORS.register
 @dataclass
 class PicoExecutorConfig:
     """`executor=pico`: `checkpoint` is a `vorl-train-dhc algo=pico` checkpoint (null: shipped)."""
@@ -271,17 +277,20 @@ class PicoExecutorConfig:
     name: str = "pico"
     checkpoint: str | None = None
 
+    @staticmethod
+    def associated_class() -> type:
+        return PicoExecutor
 
-@register_executor
+
 class DhcExecutor(Executor):
     """Every robot takes the masked argmax of its Q-values; branch = REACTIVE. The GRU state
     persists over the episode (zeroed at reset)."""
 
-    name = "dhc"
+    algo = "dhc"  # the shipped checkpoint's name
 
     def __init__(self, checkpoint: str | Path | None = None, device="cpu", net: DhcNet | None = None):
         self.device = torch.device(device)
-        self.net = net if net is not None else load_dhc_net(checkpoint, self.name, self.device)
+        self.net = net if net is not None else load_dhc_net(checkpoint, self.algo, self.device)
         self.net.eval()
         self.h: torch.Tensor | None = None  # [B, N, hidden]
         self.last_mask: torch.Tensor | None = None  # [B, N, N] comm mask of the last step
@@ -302,11 +311,10 @@ class DhcExecutor(Executor):
         return ExecOutput(actions, torch.full_like(actions, REACTIVE, dtype=torch.int8))
 
 
-@register_executor
 class PicoExecutor(DhcExecutor):
     """PICO: DHC with the learned priority topology (the checkpoint's net has the head)."""
 
-    name = "pico"
+    algo = "pico"
 
 
 def net_config_dict(net: DhcNet) -> dict:

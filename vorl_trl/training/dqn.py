@@ -29,7 +29,7 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.dhc import DhcNet, masked_argmax
 from vorl_trl.integrity import CorruptFile, load_verified, save_atomic
 from vorl_trl.training.dqn_config import DqnTrainConfig
@@ -316,13 +316,11 @@ def _stop_types():
 
 
 def _allocator(cfg: DqnTrainConfig):
-    from vorl_trl.allocation import ALLOCATOR_CONFIGS
+    """The `allocator` option named by `cfg.allocator`, at its defaults (ConfigError if unknown)."""
+    import vorl_trl.allocation  # noqa: F401 - registers the frontier allocators
+    from vorl_trl.env.goals import ALLOCATORS
 
-    if cfg.allocator == "nearest":
-        return None
-    if cfg.allocator not in ALLOCATOR_CONFIGS:
-        raise ConfigError(f"allocator={cfg.allocator!r}; valid: nearest, {', '.join(sorted(ALLOCATOR_CONFIGS))}")
-    return ALLOCATOR_CONFIGS[cfg.allocator]()
+    return ALLOCATORS.config(cfg.allocator)()
 
 
 def _row(state, data, results, parts, t_collect, t_update, wall0, frames0, optim, rb_len) -> dict:
