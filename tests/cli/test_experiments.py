@@ -26,7 +26,7 @@ SMALL = ["runs=2", "experiment.scale=0.3", "env.max_steps=8", "progress=false"]
 # The end-to-end runs keep every method, map and allocator but only the two extreme values of
 # the long numeric axes (the test budget on 2 busy cores; the expansion test counts them all).
 SELECT = {  # preset -> (override, settings it keeps)
-    "table1": ('experiment.select=["D=8","D=64"]', 24),
+    "table1": ('experiment.select=["D=8","D=64"]', 28),
     "allocator_scaling": ('experiment.select=["N=4","N=64"]', 8),
     "comm_robustness": ('experiment.select=["world=40x40/4, R=10, d=5","p=0","p=0.8"]', 6),
 }
@@ -35,7 +35,7 @@ SELECT = {  # preset -> (override, settings it keeps)
 EXTRA = {"table1": ["experiment.params.mats_lp_expansions=4"]}
 # preset -> (settings, files besides results.csv, a paper figure its table must show)
 PRESETS = {
-    "table1": (48, ["table.md", "table.tex", "table1.png"], "0.91 ± 0.07"),
+    "table1": (56, ["table.md", "table.tex", "table1.png"], "0.91 ± 0.07"),
     "table2": (4, ["table.md", "table.tex", "table2.png"], "0.69 ± 0.05"),
     "ablation_coupling": (4, ["table.md", "table.tex", "ablation_coupling.png"], None),
     "allocator_scaling": (20, ["table.md", "table.tex", "allocator_scaling.png"], "42.2"),
