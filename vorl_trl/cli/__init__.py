@@ -9,6 +9,7 @@ NUMBA_NUM_THREADS set in the environment wins.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from pathlib import Path
 COMMANDS = {
     "vorl-eval": "evaluate",
     "vorl-train": "train",
+    "vorl-train-dhc": "train_dhc",
     "vorl-pretrain-gate": "pretrain_gate",
     "vorl-bench": "bench",
     "vorl-report": "report",
@@ -26,12 +28,27 @@ COMMANDS = {
 DESCRIPTIONS = {
     "vorl-eval": "evaluate exploration methods on batched worlds (one setting, a sweep, or +experiment=NAME)",
     "vorl-train": "train the reactive exploration policy with TorchRL PPO",
+    "vorl-train-dhc": "train the DHC or PICO executor with TorchRL DQN (algo=dhc|pico)",
     "vorl-pretrain-gate": "fit the warm-start gate on self-supervised rollouts",
     "vorl-bench": "time the env, one allocation round / planner step, or PPO training",
     "vorl-report": "summarise a sweep directory (vorl-eval -m ...) into summary.csv / summary.md",
     "vorl-animate": "render recorded episodes (vorl-eval ... record=K) as GIFs",
     "vorl-probe": "which branch is better for a robot, and how well the gate's feature sets predict it",
 }
+
+
+def early_threads(argv: list[str]) -> None:
+    """OMP/numba thread counts must be fixed before torch and numba load: oneDNN convolutions
+    keep a 2-thread OpenMP team even after torch.set_num_threads(1) once the pool exists, and
+    under a shared CPU every barrier of that team stalls. Reads `threads=` from the command line
+    (conf/train.yaml's default is 1); an explicit OMP_NUM_THREADS in the environment wins."""
+    value = "1"
+    for token in argv:
+        if token.startswith("threads="):
+            value = token.split("=", 1)[1]
+    if value.isdigit() and int(value) > 0:
+        os.environ.setdefault("OMP_NUM_THREADS", value)
+        os.environ.setdefault("NUMBA_NUM_THREADS", value)
 
 
 def running_command(argv: list[str] | None = None) -> str | None:
