@@ -87,7 +87,6 @@ class CommExecutor(Executor):
 
     def __init__(self, inner: Executor, channel: CommChannel):
         self.inner, self.channel = inner, channel
-        self.name = inner.name
         self.stale_marks = inner.stale_marks
 
     def view(self, world) -> RobotMapView:
