@@ -16,11 +16,10 @@ from __future__ import annotations
 import logging
 import sys
 
-from vorl_trl.cli import running_command
-from vorl_trl.cli.train import _early_threads
+from vorl_trl.cli import early_threads, running_command
 
 if running_command() == "vorl-train-dhc":
-    _early_threads(sys.argv[1:])
+    early_threads(sys.argv[1:])
 
 from pathlib import Path  # noqa: E402
 
