@@ -1,7 +1,6 @@
 # The paper's "ideal shared-state communication": one synchronized map M_t (SPEC 1), every
 # robot reads it. The default; results are those of a run without the comm group.
+# Its values: the defaults of CommConfig (vorl_trl/env/comm.py); any field can be overridden.
 defaults:
-  - comm_schema
+  - ideal_schema
   - _self_
-
-name: ideal

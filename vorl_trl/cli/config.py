@@ -28,7 +28,7 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBase
 
 from vorl_trl import __version__
 from vorl_trl.cli.rundir import initialize_conf
-from vorl_trl.env.comm import CommConfig
+from vorl_trl.env.comm import COMMS
 from vorl_trl.env.config import ENVS
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS
@@ -122,7 +122,7 @@ def handle_version(prog: str, argv: list[str]) -> None:
 
 
 # One registry per config group; every option is stored as `<group>/<name>_schema`.
-REGISTRIES = (EXECUTORS, ALLOCATORS, GATES, POLICIES, ENVS)
+REGISTRIES = (EXECUTORS, ALLOCATORS, GATES, POLICIES, ENVS, COMMS)
 
 
 def register_configs() -> None:
@@ -136,7 +136,6 @@ def register_configs() -> None:
     for registry in REGISTRIES:
         for name, node in registry.items():
             cs.store(group=registry.group, name=f"{name}_schema", node=node)
-    cs.store(group="comm", name="comm_schema", node=CommConfig)
 
 
 # Hydra flags that take a value (so the next token is not an override) and flags after which

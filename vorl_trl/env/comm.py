@@ -36,16 +36,20 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from vorl_trl.env.config import ConfigError, check_range
+from vorl_trl.env.comm_kernels import LOSS_PURPOSE
+from vorl_trl.env.config import check_range
 from vorl_trl.env.dynamics import FREE, OCCUPIED, UNKNOWN, frontiers, window_cells
 from vorl_trl.env.rng import keyed_uniform
+from vorl_trl.errors import ConfigError
+from vorl_trl.registry import Registry
 
-COMM_NAMES = ("ideal", "limited")
-LOSS_PURPOSE = 0x434F4D4D  # "COMM": the loss draws' last key word
+# The `comm` group: CommConfig is `ideal`, LimitedComm below `limited`.
+COMMS = Registry("comm")
 # stamps and outbox ranks are int16: 3 T_max + 2 must fit
 MAX_STEPS = 10_000
 
 
+@COMMS.register
 @dataclass
 class CommConfig:
     """The `comm` group: `ideal` (the shared map of SPEC 1) or `limited` (per-robot maps)."""
@@ -65,8 +69,8 @@ class CommConfig:
         return self.name == "limited"
 
     def validate(self) -> CommConfig:
-        if self.name not in COMM_NAMES:
-            raise ConfigError(f"unknown comm {self.name!r}: use {' or '.join(COMM_NAMES)}")
+        if self.name not in COMMS:
+            raise ConfigError(f"unknown comm {self.name!r}: use {' or '.join(COMMS.names())}")
         for key in ("range", "delay", "bandwidth", "claim_ttl", "resync"):
             value = getattr(self, key)
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
@@ -104,6 +108,14 @@ class CommConfig:
         if self.resync != CommConfig.resync:
             parts.append(f"sync{self.resync}")
         return "-".join(parts)
+
+
+@COMMS.register
+@dataclass
+class LimitedComm(CommConfig):
+    """`comm=limited`: per-robot maps over the limited, delayed, lossy channel (the fields)."""
+
+    name: str = "limited"
 
 
 @dataclass

@@ -55,7 +55,6 @@ class CommGoalProvider(GoalProvider):
     def __init__(self, inner: GoalProvider, channel: CommChannel):
         super().__init__(inner.reassign_every)
         self.inner, self.channel = inner, channel
-        self.name = getattr(inner, "name", type(inner).__name__)
 
     def update(
         self, world, fidelity: torch.Tensor | None = None, mask: torch.Tensor | None = None
@@ -87,7 +86,6 @@ class CommExecutor(Executor):
 
     def __init__(self, inner: Executor, channel: CommChannel):
         self.inner, self.channel = inner, channel
-        self.name = inner.name
         self.stale_marks = inner.stale_marks
 
     def view(self, world) -> RobotMapView:
