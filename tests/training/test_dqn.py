@@ -221,7 +221,7 @@ def test_train_dhc_cli__bad_input_fails_with_one_line(tmp_path):
 
 
 def test_dqn_config__validates():
-    from vorl_trl.env.config import ConfigError
+    from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="dqn.n_step"):
         replace(_cfg(), dqn=DqnConfig(n_step=0)).validate()

@@ -38,7 +38,7 @@ from vorl_trl.cli.config import (  # noqa: E402
     precheck,
     register_configs,
 )
-from vorl_trl.env.config import ConfigError  # noqa: E402
+from vorl_trl.errors import ConfigError  # noqa: E402
 from vorl_trl.training.config import resume_checkpoint  # noqa: E402
 from vorl_trl.training.dqn_config import DqnTrainConfig  # noqa: E402
 

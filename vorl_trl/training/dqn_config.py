@@ -11,7 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from vorl_trl.env.config import ConfigError, EnvConfig, check_finite, check_seed
+from vorl_trl.env.config import EnvConfig, check_finite, check_seed
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.dhc import DhcNetConfig
 
 
