@@ -344,8 +344,11 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         flat = TensorDict({"agents": data.get("agents").reshape(-1)}, batch_size=[batch_frames])
         flat = flat.select(*LOSS_KEYS, *([RNN] if cfg.policy.gru else []))
 
-        # ---- minibatch epochs
+        # ---- minibatch epochs (no host sync per minibatch: a non-finite loss or gradient
+        # skips its step on the device, fused Adam's found_inf, and stops the run below)
         stats: dict[str, list[torch.Tensor]] = {}
+        bad_loss = torch.zeros((), dtype=torch.bool, device=flat.device)
+        bad_grad = torch.zeros((), dtype=torch.bool, device=flat.device)
         for _ in range(p.epochs):
             for idx in torch.randperm(batch_frames, device=flat.device).split(minibatch):
                 out = loss_module(flat[idx])
@@ -355,22 +358,26 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
                 grad_norm = torch.nn.utils.clip_grad_norm_(
                     loss_module.parameters(), p.max_grad_norm
                 )
-                if not bool(torch.isfinite(loss) & torch.isfinite(grad_norm)):
-                    signals.restore()
-                    batches.close()
-                    if writer is not None:
-                        writer.close()
-                    what = "loss" if not bool(torch.isfinite(loss)) else "gradient"
-                    kept = f"the last good checkpoint {ckpt_path} is kept" if saved else "no checkpoint was written yet"
-                    raise TrainingDiverged(
-                        f"non-finite {what} at iteration {iteration} (frames {frames}): training "
-                        f"stopped, this iteration not saved; {kept}"
-                    )
+                nonfinite = ~(torch.isfinite(loss) & torch.isfinite(grad_norm))
+                bad_loss |= ~torch.isfinite(loss)
+                bad_grad |= nonfinite
+                optim.found_inf = nonfinite.float()
                 optim.step()
                 for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
                             "kl_approx", "clip_fraction", "explained_variance"):  # fmt: skip
                     stats.setdefault(key, []).append(out[key].detach())
                 stats.setdefault("grad_norm", []).append(grad_norm.detach())
+        if bool(bad_grad):  # one host sync per iteration
+            signals.restore()
+            batches.close()
+            if writer is not None:
+                writer.close()
+            what = "loss" if bool(bad_loss) else "gradient"
+            kept = f"the last good checkpoint {ckpt_path} is kept" if saved else "no checkpoint was written yet"
+            raise TrainingDiverged(
+                f"non-finite {what} at iteration {iteration} (frames {frames}): training "
+                f"stopped, this iteration not saved; {kept}"
+            )
         t_update = time.perf_counter() - t_update0
 
         # ---- log
