@@ -8,8 +8,10 @@ share, made two benchmarks on 2 cores 5x slower) and one worker per core this pr
 on (`os.sched_getaffinity`: `taskset -c 0` gives one, and the kernels then run their serial
 builds). NUMBA_THREADING_LAYER / NUMBA_NUM_THREADS in the environment win.
 
-`use_threads(n)` is for the commands and the trainer: n numba workers and n torch intra-op
-threads (`vorl-train threads=`).
+`use_threads(n, layer=)` is for the trainer (`vorl-train threads=`): n numba workers and n
+torch intra-op threads. The trainer takes the `omp` layer: a job that owns its cores runs
+fastest with numba and torch on one spinning libgomp team (README: passive threads cost
+`vorl-train` 40 % of its frames/s), and its conf default, threads=1, runs no pool at all.
 """
 
 from __future__ import annotations
@@ -30,11 +32,12 @@ def available_cores() -> int:
         return max(os.cpu_count() or 1, 1)
 
 
-def _pick_layer() -> None:
-    """numba's workqueue layer unless the environment names one or the pool already runs."""
+def _pick_layer(layer: str = "workqueue") -> None:
+    """numba's threading layer `layer` unless the environment names one or the pool already
+    runs."""
     started = _numba_parallel._is_initialized
     if "NUMBA_THREADING_LAYER" not in os.environ and not started:
-        numba.config.THREADING_LAYER = "workqueue"
+        numba.config.THREADING_LAYER = layer
 
 
 def kernel_threads() -> int:
@@ -50,13 +53,16 @@ def kernel_threads() -> int:
     return _configured
 
 
-def use_threads(n: int | None = None, torch_threads: int | None = None) -> int:
-    """n numba workers (default: the available cores, at most numba's pool) and torch_threads
-    torch intra-op threads (default n); returns the numba workers."""
+def use_threads(
+    n: int | None = None, torch_threads: int | None = None, layer: str = "workqueue"
+) -> int:
+    """n numba workers (default: the available cores, at most numba's pool) on threading layer
+    `layer` (if the pool has not started yet) and torch_threads torch intra-op threads
+    (default n); returns the numba workers."""
     import torch
 
     global _configured
-    _pick_layer()
+    _pick_layer(layer)
     n = available_cores() if n is None else int(n)
     _configured = max(1, min(n, numba.config.NUMBA_NUM_THREADS))
     numba.set_num_threads(_configured)

@@ -518,15 +518,12 @@ def _rollout_stats(data: TensorDict) -> dict[str, float]:
 
 
 def _set_threads(n: int) -> None:
-    """torch intra-op threads and the env's numba kernels' threads (both would otherwise stall
-    at their barriers whenever another process holds a core)."""
-    torch.set_num_threads(n)
-    try:
-        import numba
+    """torch intra-op threads and the env's numba kernels' threads, on one libgomp team
+    (env.threads.use_threads; both would otherwise stall at their barriers whenever another
+    process holds a core)."""
+    from vorl_trl.env.threads import use_threads
 
-        numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
-    except ImportError:  # pragma: no cover - numba is a dependency
-        pass
+    use_threads(n, layer="omp")
 
 
 def _next_multiple(frames: int, every: int) -> int:
