@@ -17,28 +17,12 @@ write a checkpoint after the iteration in progress (at once while it collects) a
 from __future__ import annotations
 
 import logging
-import os
 import sys
 
-
-def _early_threads(argv: list[str]) -> None:
-    """OMP/numba thread counts must be fixed before torch and numba load: oneDNN convolutions
-    keep a 2-thread OpenMP team even after torch.set_num_threads(1) once the pool exists, and
-    under a shared CPU every barrier of that team stalls. Reads `threads=` from the command line
-    (conf/train.yaml's default is 1); an explicit OMP_NUM_THREADS in the environment wins."""
-    value = "1"
-    for token in argv:
-        if token.startswith("threads="):
-            value = token.split("=", 1)[1]
-    if value.isdigit() and int(value) > 0:
-        os.environ.setdefault("OMP_NUM_THREADS", value)
-        os.environ.setdefault("NUMBA_NUM_THREADS", value)
-
-
-from vorl_trl.cli import running_command  # noqa: E402  (sets no thread state itself)
+from vorl_trl.cli import early_threads, running_command  # noqa: E402  (sets no thread state itself)
 
 if running_command() == "vorl-train":  # the command, not an import
-    _early_threads(sys.argv[1:])
+    early_threads(sys.argv[1:])
 
 from pathlib import Path  # noqa: E402
 
@@ -57,8 +41,7 @@ from vorl_trl.cli.config import (  # noqa: E402
     precheck,
     register_configs,
 )
-from vorl_trl.env.config import ConfigError  # noqa: E402
-from vorl_trl.execution.policy import PolicyConfig  # noqa: E402
+from vorl_trl.errors import ConfigError  # noqa: E402
 from vorl_trl.training.config import TrainConfig, check_resume, resume_checkpoint  # noqa: E402
 
 PROG = "vorl-train"
@@ -70,7 +53,6 @@ def register_train_configs() -> None:
     register_configs()
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
-    cs.store(group="policy", name="epom_schema", node=PolicyConfig)
 
 
 register_train_configs()

@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from vorl_trl.env.dynamics import gather_cells
 from vorl_trl.env.kernels import nearest_frontier_kernel
 from vorl_trl.env.world import World
+from vorl_trl.registry import Registry
 
 NO_GOAL = -1
+
+# The `allocator` group: `nearest` here, the frontier allocators in vorl_trl.allocation.
+ALLOCATORS = Registry("allocator")
 
 
 class GoalProvider:
@@ -38,11 +44,11 @@ class GoalProvider:
     def update(
         self, world: World, fidelity: torch.Tensor | None = None, mask: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """Reassign the due robots (of the worlds where mask [B] is True) in place on
-        `world.goals`; returns the goals [B, N, 2]."""
+        """Reassign the due robots (of the worlds where mask [B] is True, or the robots where
+        mask [B, N] is) in place on `world.goals`; returns the goals [B, N, 2]."""
         need = self.due(world)
         if mask is not None:
-            need = need & mask.unsqueeze(1)
+            need = need & (mask if mask.dim() == 2 else mask.unsqueeze(1))
         # off the CPU always assign (masked below) rather than ask the host whether to
         if world.device.type != "cpu" or bool(need.any()):
             if fidelity is None:
@@ -54,6 +60,18 @@ class GoalProvider:
     def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
         """Goals [B, N, 2] for the robots where need [B, N] is True ((-1, -1) when none)."""
         raise NotImplementedError
+
+
+@ALLOCATORS.register
+@dataclass
+class NearestAllocatorConfig:
+    """`allocator=nearest`: `NearestFrontierGoals` (Manhattan-nearest frontier)."""
+
+    name: str = "nearest"
+
+    @staticmethod
+    def associated_class() -> type:
+        return NearestFrontierGoals
 
 
 class NearestFrontierGoals(GoalProvider):

@@ -10,7 +10,7 @@ import torch
 from tensordict import tensorclass
 
 from vorl_trl.env import dynamics as dyn
-from vorl_trl.env.config import ConfigError, EnvConfig, check_explorable, check_seed, resolve_device
+from vorl_trl.env.config import EnvConfig, check_explorable, check_seed, resolve_device
 from vorl_trl.env.kernels import (
     StepOut,
     StepParams,
@@ -20,6 +20,7 @@ from vorl_trl.env.kernels import (
     step_kernel,
 )
 from vorl_trl.env.maps import generate_world, map_with_info
+from vorl_trl.errors import ConfigError
 
 
 @dataclass
@@ -407,7 +408,8 @@ for _name in _STATE_FIELDS:
 
 def _check_map(grid: np.ndarray, components: str = "largest") -> tuple[np.ndarray, int]:
     """A user-given static map: ([H, W] bool (True = obstacle) component-filled, cells closed)."""
-    from vorl_trl.env.maps import _keep_largest, closed_cells
+    from vorl_trl.env.layouts import closed_cells
+    from vorl_trl.env.maps import _keep_largest
 
     grid = np.asarray(grid)
     if grid.ndim != 2 or min(grid.shape) < 2:

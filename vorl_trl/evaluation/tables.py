@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from vorl_trl import __version__
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 
 DASH = "–"
 
@@ -57,6 +57,11 @@ METRICS: dict[str, Metric] = {
     "blocked": Metric("blocked", "Blocked", "blocked", None, None, 1),
     "switches": Metric("switches", "Sw.", "switches", None, None, 1),
     "final_coverage": Metric("coverage (%)", r"Cov. (\%)", "final_coverage", None, None, 1, 100.0),
+    # comm=limited (vorl_trl.evaluation.aggregate.EXTRA_SCALARS)
+    "redundant": Metric("redundant (%)", r"Red. (\%)", "redundant_share", None, None, 1, 100.0),
+    "conflicts": Metric("conflicts", "Confl.", "conflicting_claims", None, None, 1),
+    "messages_sent": Metric("msgs sent", "Sent", "messages_sent", None, None, 0),
+    "messages_lost": Metric("msgs lost", "Lost", "messages_lost", None, None, 0),
 }
 
 
@@ -133,9 +138,10 @@ def _pm(mean: float, std: float, digits: int) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
-def ours(setting: RunSetting, metric: Metric) -> tuple[float, float]:
+def ours(setting: RunSetting, metric: Metric, spread: str = "std") -> tuple[float, float]:
+    """(mean, spread) of a metric in the table's unit; spread `std` or `ci95`."""
     agg = setting.aggregate.get(metric.agg) or {}
-    return _num(agg.get("mean")) * metric.factor, _num(agg.get("std")) * metric.factor
+    return _num(agg.get("mean")) * metric.factor, _num(agg.get(spread)) * metric.factor
 
 
 def table_rows(
@@ -156,7 +162,7 @@ def table_rows(
         ref = paper_row(reference, s.paper) if reference is not None else None
         for key in exp["metrics"]:
             m = METRICS[key]
-            cells.append(_pm(*ours(s, m), m.digits))
+            cells.append(_pm(*ours(s, m, exp.get("spread", "std")), m.digits))
             if reference is not None and m.paper_mean:
                 if ref is None:
                     cells.append(DASH)
@@ -172,9 +178,10 @@ def notes(exp: dict[str, Any], settings: list[RunSetting]) -> list[str]:
     out = []
     if exp.get("note"):
         out.append(exp["note"])
+    spread = "the 95 % CI half-width" if exp.get("spread") == "ci95" else "std"
     out.append(
-        "Ours: mean ± std over the runs of each setting (EL over the successful runs; Ω the "
-        "overlap of eq. 1)."
+        f"Ours: mean ± {spread} over the runs of each setting (EL over the successful runs; Ω "
+        "the overlap of eq. 1)."
     )
     if exp.get("reference"):
         out.append(f"Paper: {exp['reference']} (the paper's claims, shown beside ours).")
@@ -240,11 +247,11 @@ def latex(exp: dict[str, Any], settings: list[RunSetting]) -> str:
 
 def render_tables(run_dir: str | Path) -> list[Path]:
     """Write `table.md` and `table.tex` of an experiment run dir; their paths."""
-    from vorl_trl.evaluation.aggregate import _atomic_write
+    from vorl_trl.evaluation.files import atomic_write
 
     run_dir = Path(run_dir)
     exp, settings = load_run(run_dir)
     return [
-        _atomic_write(run_dir / "table.md", markdown(exp, settings)),
-        _atomic_write(run_dir / "table.tex", latex(exp, settings)),
+        atomic_write(run_dir / "table.md", markdown(exp, settings)),
+        atomic_write(run_dir / "table.tex", latex(exp, settings)),
     ]

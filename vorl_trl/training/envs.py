@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib
-import importlib.util
 from typing import Any
 
 import torch
 from torchrl.data import Unbounded
 from torchrl.envs import Compose, EnvBase, RewardSum, StepCounter, TensorDictPrimer, TransformedEnv
 
-from vorl_trl.env import ExplorationEnv, GoalProvider, NearestFrontierGoals
-from vorl_trl.env.config import ConfigError, EnvConfig
+import vorl_trl.allocation  # noqa: F401 - registers the frontier allocators
+from vorl_trl.env import ExplorationEnv, GoalProvider
+from vorl_trl.env.config import EnvConfig
+from vorl_trl.env.goals import ALLOCATORS, NearestAllocatorConfig
 from vorl_trl.execution.policy import PolicyConfig
 from vorl_trl.training.transforms import REWARD, ExplorationShaping
 
@@ -20,22 +20,10 @@ EPISODE_REWARD = ("agents", "episode_reward")
 
 
 def make_goal_provider(option: Any, env_cfg: EnvConfig) -> GoalProvider:
-    """The allocator named by `option.name`: `nearest` (also for None) or one of
-    `vorl_trl.allocation.ALLOCATORS`."""
-    name = "nearest" if option is None else option.name
-    if name == "nearest":
-        return NearestFrontierGoals(env_cfg.reassign_every)
-    registry: dict = {}
-    if importlib.util.find_spec("vorl_trl.allocation") is not None:
-        registry = getattr(importlib.import_module("vorl_trl.allocation"), "ALLOCATORS", {})
-    cls = registry.get(name)
-    if cls is None:
-        raise ConfigError(
-            f"allocator={name!r} is not registered; known: {sorted(['nearest', *registry])}"
-        )
-    if hasattr(cls, "from_config"):
-        return cls.from_config(option, reassign_every=env_cfg.reassign_every)
-    return cls(reassign_every=env_cfg.reassign_every)
+    """The allocator `option` (an `allocator` group dataclass; None: nearest) names, with
+    Delta_as of `env_cfg`; ConfigError for a name that is not registered."""
+    option = NearestAllocatorConfig() if option is None else option
+    return ALLOCATORS.build(option, reassign_every=env_cfg.reassign_every)
 
 
 # TorchRL rejects a reset that comes out done: at p_occ near 0.45 the largest free component
