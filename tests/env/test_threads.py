@@ -39,3 +39,13 @@ def test_threads__workqueue_layer_one_worker_per_allowed_core():
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
 def test_threads__the_environment_wins():
     assert probe({"NUMBA_THREADING_LAYER": "omp", "NUMBA_NUM_THREADS": "2"}) == ["2", "omp"]
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two cores")
+def test_threads__the_trainer_puts_the_kernels_on_torchs_omp_team():
+    code = "from vorl_trl.training.ppo import _set_threads; _set_threads(2)\n" + PROBE
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["2", "omp"]
