@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 
 from vorl_trl.env import EnvConfig, World
-from vorl_trl.planning.executor import RandomExecutor
+from vorl_trl.execution.base import RandomExecutor
 
 _CODE = {".": 1, "#": 2, "?": 0}
 

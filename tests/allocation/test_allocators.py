@@ -24,12 +24,12 @@ from vorl_trl.allocation import (
 )
 from vorl_trl.allocation.allocators import hungarian_assign, window_overlap
 from vorl_trl.allocation.base import approach_goals, observe_dynamic_marks
-from vorl_trl.allocation.distances import frontier_distances, voronoi_distances
 from vorl_trl.allocation.frontiers import frontier_cells, frontier_clusters
 from vorl_trl.allocation.scoring import voronoi_partition
 from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.planning import UNREACHABLE
+from vorl_trl.planning.bfs import frontier_distances, voronoi_distances
 
 NAMES = ["greedy", "hungarian", "auction", "explore_lite", "voronoi", "coupled"]
 

@@ -17,11 +17,6 @@ from vorl_trl.allocation import (
     VoronoiAllocator,
     VoronoiAllocatorConfig,
 )
-from vorl_trl.allocation.distances import (
-    frontier_distances,
-    local_distances,
-    window_distances,
-)
 from vorl_trl.allocation.frontiers import frontier_cells
 from vorl_trl.allocation.scoring import (
     best_candidate,
@@ -38,6 +33,11 @@ from vorl_trl.allocation.scoring import (
     voronoi_partition,
 )
 from vorl_trl.planning import UNREACHABLE, bfs_reference
+from vorl_trl.planning.bfs import (
+    frontier_distances,
+    local_distances,
+    window_distances,
+)
 
 # The hand example (R_s = 1). Frontiers in flat order: (0,1) (0,4) (1,1) (1,4) (2,2) (2,3).
 ROWS = ["?....?", "?....?", "??..??"]
@@ -281,7 +281,7 @@ def _dense_coupled(world, need, p, cfg):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_coupled_allocator__equals_the_dense_reference(seed):
     from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
-    from vorl_trl.planning.astar import AstarExecutor
+    from vorl_trl.execution.astar import AstarExecutor
 
     world = World(EnvConfig(size=24, robots=5, dynamic_obstacles=4), 6, seed=seed)
     goals, ex = NearestFrontierGoals(), AstarExecutor()

@@ -9,7 +9,7 @@ from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
 from vorl_trl.evaluation.aggregate import episode_metrics
 from vorl_trl.evaluation.record import RECORD_SPEC, check_record, read_episode, write_episode
 from vorl_trl.evaluation.rollout import rollout
-from vorl_trl.planning.executor import RandomExecutor
+from vorl_trl.execution.base import RandomExecutor
 
 DELTAS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]])  # stay, up, down, left, right
 DTYPES = {

@@ -7,7 +7,7 @@ import torch
 
 from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
 from vorl_trl.evaluation.rollout import rollout
-from vorl_trl.planning.executor import PLANNER, REACTIVE, RECOVERY, ExecOutput, RandomExecutor
+from vorl_trl.execution.base import PLANNER, REACTIVE, RECOVERY, ExecOutput, RandomExecutor
 
 TINY = dict(size=12, robots=2, dynamic_obstacles=2, max_steps=40)
 

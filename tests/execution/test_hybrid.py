@@ -8,6 +8,8 @@ from hand_worlds import Stay
 
 from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
 from vorl_trl.execution.algorithm import initial_state, push, recovery_trigger
+from vorl_trl.execution.astar import AstarExecutor
+from vorl_trl.execution.base import PLANNER, REACTIVE, RECOVERY, RandomExecutor
 from vorl_trl.execution.features import blockage, crowding, gate_features, unknown_ratio
 from vorl_trl.execution.gate import GateConfig
 from vorl_trl.execution.hybrid import (
@@ -16,9 +18,7 @@ from vorl_trl.execution.hybrid import (
     RuleExecutor,
     RuleExecutorConfig,
 )
-from vorl_trl.planning.astar import AstarExecutor
-from vorl_trl.planning.distance import UNREACHABLE
-from vorl_trl.planning.executor import PLANNER, REACTIVE, RECOVERY, RandomExecutor
+from vorl_trl.planning.bfs import UNREACHABLE
 
 
 def empty_world(robots: int, size: int = 12, **kw) -> World:

@@ -7,6 +7,7 @@ import torch
 from tensordict import TensorDict
 
 from vorl_trl.env import EnvConfig, World, make_env
+from vorl_trl.execution.base import EXECUTORS, REACTIVE
 from vorl_trl.execution.policy import (
     ACTION,
     EpomPolicy,
@@ -17,7 +18,6 @@ from vorl_trl.execution.policy import (
     policy_config_dict,
 )
 from vorl_trl.execution.rl_executor import RlExecutor
-from vorl_trl.planning.executor import EXECUTORS, REACTIVE
 
 
 def _random_inputs(B: int, N: int, seed: int = 0):

@@ -19,7 +19,6 @@ from vorl_trl.allocation.base import (
     nearest_index,
     register_allocator,
 )
-from vorl_trl.allocation.distances import frontier_distances, voronoi_distances, window_distances
 from vorl_trl.allocation.frontiers import frontier_clusters
 from vorl_trl.allocation.scoring import (
     coupled_score,
@@ -31,7 +30,12 @@ from vorl_trl.allocation.scoring import (
     utility,
 )
 from vorl_trl.env.world import World
-from vorl_trl.planning.distance import UNREACHABLE
+from vorl_trl.planning.bfs import (
+    UNREACHABLE,
+    frontier_distances,
+    voronoi_distances,
+    window_distances,
+)
 
 _INT_MAX = torch.iinfo(torch.int64).max
 

@@ -17,12 +17,11 @@ from typing import Any, ClassVar
 
 import torch
 
-from vorl_trl.allocation.distances import frontier_distances
 from vorl_trl.allocation.frontiers import Frontiers, cells_at, frontier_cells
 from vorl_trl.env.dynamics import UNKNOWN, flat_index, window_cells
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
-from vorl_trl.planning.distance import UNREACHABLE, distance_fields
+from vorl_trl.planning.bfs import UNREACHABLE, distance_fields, frontier_distances
 
 ALLOCATORS: dict[str, type[FrontierAllocator]] = {}
 

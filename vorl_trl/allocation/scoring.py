@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 
 from vorl_trl.env.dynamics import UNKNOWN
-from vorl_trl.planning.distance import UNREACHABLE
+from vorl_trl.planning.bfs import UNREACHABLE
 
 
 def utility(known: torch.Tensor, cells: torch.Tensor, radius: int) -> torch.Tensor:

@@ -124,7 +124,7 @@ class _BfsClock:
 
         self.seconds, self._depth, self._saved = 0.0, 0, []
         for mod_name, mod in list(sys.modules.items()):
-            if mod is None or not mod_name.startswith(("vorl_trl.allocation", "vorl_trl.planning.astar")):
+            if mod is None or not mod_name.startswith(("vorl_trl.allocation", "vorl_trl.planning.planner")):
                 continue
             for name in self.NAMES:
                 fn = getattr(mod, name, None)
@@ -157,7 +157,7 @@ def bench_allocation(size: int, robots: int, dynamic: int, batch: int, allocator
     into the BFS searches and the rest."""
     from vorl_trl.allocation import ALLOCATORS
     from vorl_trl.env import EnvConfig, World
-    from vorl_trl.planning.astar import AstarExecutor
+    from vorl_trl.execution.astar import AstarExecutor
 
     if allocator not in ALLOCATORS:
         raise ConfigError(f"--allocator {allocator!r} is not one of {sorted(ALLOCATORS)}")

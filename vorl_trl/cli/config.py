@@ -30,12 +30,12 @@ from vorl_trl.allocation import ALLOCATOR_CONFIGS
 from vorl_trl.cli.rundir import initialize_conf
 from vorl_trl.env.config import ConfigError, EnvConfig
 from vorl_trl.evaluation.config import EvalConfig, NearestAllocatorConfig, RandomExecutorConfig
+from vorl_trl.execution.astar import AstarExecutorConfig
 from vorl_trl.execution.gate import GateConfig
 from vorl_trl.execution.hybrid import HybridExecutorConfig, RuleExecutorConfig
 from vorl_trl.execution.icbs import IcbsExecutorConfig
 from vorl_trl.execution.mats_lp import MatsLpExecutorConfig
 from vorl_trl.execution.rl_executor import RlExecutorConfig
-from vorl_trl.planning.astar import AstarExecutorConfig
 
 # The configs: the repository's conf/, installed as the package vorl_trl.conf (pyproject.toml).
 CONF_MODULE = "vorl_trl.conf"

@@ -30,8 +30,8 @@ from vorl_trl.cli.config import (
 )
 from vorl_trl.env.config import ConfigError
 from vorl_trl.evaluation.components import build_allocator
+from vorl_trl.execution.base import RandomExecutor
 from vorl_trl.execution.hybrid import HybridExecutor, HybridExecutorConfig
-from vorl_trl.planning.executor import RandomExecutor
 from vorl_trl.training.gate_pretrain import PretrainGateConfig, pretrain_gate
 
 PROG = "vorl-pretrain-gate"

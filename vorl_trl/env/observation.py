@@ -98,11 +98,11 @@ def window_goal_distance(
     goal = h == 0
     passable = ~obstacle | goal
     has = has_goal.view(M, 1, 1)
-    d = _relax(torch.where(goal & has, h, _BIG), passable)  # in-window paths to the goal
+    d = relax_window(torch.where(goal & has, h, _BIG), passable)  # in-window paths to the goal
     # Goal outside the window, or cut off from the robot inside it: leave by the border.
     exits = d[:, R, R] >= _BIG
     if bool(exits.any()):
-        out = _relax(torch.where(border & passable & has, h, _BIG), passable)
+        out = relax_window(torch.where(border & passable & has, h, _BIG), passable)
         d = torch.where(exits.view(M, 1, 1), out, d)
     centre = d[:, R, R].view(M, 1, 1)
     out = ((d - centre).float() / (2 * S) + 0.5).clamp(0.0, 1.0)
@@ -112,19 +112,25 @@ def window_goal_distance(
 _BIG = 1 << 20  # "no path" in window_goal_distance
 
 
-def _relax(init: torch.Tensor, passable: torch.Tensor) -> torch.Tensor:
-    """Shortest unit-step paths over `passable` [M, S, S] from sources with initial distances
-    `init` [M, S, S] long (_BIG elsewhere), 4-connected, inside the window."""
+def relax_window(
+    init: torch.Tensor, passable: torch.Tensor, big: int = _BIG, steps: int | None = None
+) -> torch.Tensor:
+    """The window BFS (torch backend; the numba one is `kernels._relax_window`): shortest
+    4-connected unit-step paths inside the window over `passable` [M, S, S] bool from sources
+    with initial distances `init` [M, S, S] long (`big` elsewhere). At most `steps` rounds of
+    relaxation (None: until none improves; a path inside the window has fewer than S^2 cells),
+    so that with one source at 0 every cell within `steps` holds its exact distance and every
+    other cell `big`."""
     M, S, _ = init.shape
-    d = torch.where(passable, init, _BIG)
-    pad = torch.full((M, S + 2, S + 2), _BIG, dtype=d.dtype, device=d.device)
-    for _ in range(S * S):  # a path inside the window has fewer than S^2 cells
+    d = torch.where(passable, init, big)
+    pad = torch.full((M, S + 2, S + 2), big, dtype=d.dtype, device=d.device)
+    for _ in range(S * S if steps is None else steps):
         pad[:, 1:-1, 1:-1] = d
         up, down = pad[:, :-2, 1:-1], pad[:, 2:, 1:-1]
         left, right = pad[:, 1:-1, :-2], pad[:, 1:-1, 2:]
         near = torch.minimum(torch.minimum(up, down), torch.minimum(left, right)) + 1
-        new = torch.where(passable, torch.minimum(d, near.clamp(max=_BIG)), _BIG)
-        if torch.equal(new, d):
+        new = torch.where(passable, torch.minimum(d, near.clamp(max=big)), big)
+        if steps is None and torch.equal(new, d):
             break
         d = new
     return d

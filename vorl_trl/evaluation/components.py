@@ -17,7 +17,7 @@ from typing import Any
 
 from vorl_trl.env.config import ConfigError
 from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
-from vorl_trl.planning.executor import EXECUTORS, Executor
+from vorl_trl.execution.base import EXECUTORS, Executor
 
 
 def _optional_module(name: str) -> Any:

@@ -5,7 +5,7 @@ nothing here imports Hydra: the CLI turns its DictConfig into an `EvalConfig` wi
 `OmegaConf.to_object` and the evaluation code only ever sees these objects.
 
 An option of the `executor` or `allocator` group is any dataclass with a `name` field whose
-default is its registry key (`EXECUTORS` of `vorl_trl.planning.executor`, `ALLOCATORS` of
+default is its registry key (`EXECUTORS` of `vorl_trl.execution.base`, `ALLOCATORS` of
 `vorl_trl.allocation`); its other fields are passed to the class's constructor as keyword
 arguments (see `vorl_trl.evaluation.components`).
 """

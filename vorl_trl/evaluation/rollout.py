@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
-from vorl_trl.planning.executor import PLANNER, RECOVERY, Executor
+from vorl_trl.execution.base import PLANNER, RECOVERY, Executor
 
 # Per-step arrays of an episode record and their dtypes (SPEC section 7).
 _STATE_KEYS = {"robot_pos": np.int16, "dynamic_pos": np.int16, "known": np.int8, "goals": np.int16}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from vorl_trl.execution.astar import AstarExecutor, AstarExecutorConfig
+from vorl_trl.execution.base import EXECUTORS, Executor, RandomExecutor, register_executor
 from vorl_trl.execution.hybrid import (
     HybridExecutor,
     HybridExecutorConfig,
@@ -14,6 +16,12 @@ from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy, mak
 from vorl_trl.execution.rl_executor import RlExecutor, RlExecutorConfig
 
 __all__ = [
+    "EXECUTORS",
+    "AstarExecutor",
+    "AstarExecutorConfig",
+    "Executor",
+    "RandomExecutor",
+    "register_executor",
     "EpomPolicy",
     "HybridExecutor",
     "HybridExecutorConfig",

@@ -29,7 +29,7 @@ from vorl_trl.execution.gate import (
     surrogate_score,
     switch_state,
 )
-from vorl_trl.planning.distance import UNREACHABLE
+from vorl_trl.planning.bfs import UNREACHABLE
 
 # Columns of HybridState.hist, one per quantity kept over the last W steps.
 HIST = ("cov", "dist", "risk", "stall", "plan", "flip", "branch_flip", "dens")

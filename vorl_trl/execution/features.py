@@ -8,7 +8,7 @@ import torch
 
 from vorl_trl.env.dynamics import ACTION_DELTAS, UNKNOWN, flat_index, window_cells
 from vorl_trl.env.world import World
-from vorl_trl.planning.distance import UNREACHABLE
+from vorl_trl.planning.bfs import UNREACHABLE
 
 
 def crowding(robot_pos: torch.Tensor, radius: int) -> torch.Tensor:

@@ -29,6 +29,14 @@ from vorl_trl.execution.algorithm import (
     reset_rows,
     window_sum,
 )
+from vorl_trl.execution.base import (
+    PLANNER,
+    REACTIVE,
+    RECOVERY,
+    ExecOutput,
+    Executor,
+    register_executor,
+)
 from vorl_trl.execution.features import (
     NEEDS_POLICY,
     PAPER_FEATURES,
@@ -39,15 +47,12 @@ from vorl_trl.execution.features import (
     plan_conflict,
 )
 from vorl_trl.execution.gate import GateConfig, feature_names, gate_probability, load_gate
-from vorl_trl.planning.astar import moves_from_distances, plan_distances, plan_step, yield_to_lower
-from vorl_trl.planning.distance import UNREACHABLE
-from vorl_trl.planning.executor import (
-    PLANNER,
-    REACTIVE,
-    RECOVERY,
-    ExecOutput,
-    Executor,
-    register_executor,
+from vorl_trl.planning.bfs import UNREACHABLE
+from vorl_trl.planning.planner import (
+    moves_from_distances,
+    plan_distances,
+    plan_step,
+    yield_to_lower,
 )
 
 WARM_GATE = Path(__file__).resolve().parent.parent / "assets" / "gate_warm.pt"

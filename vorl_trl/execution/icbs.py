@@ -28,9 +28,9 @@ import torch
 from vorl_trl.env.config import ConfigError
 from vorl_trl.env.dynamics import FREE, OCCUPIED
 from vorl_trl.env.world import World
+from vorl_trl.execution.base import PLANNER, REACTIVE, ExecOutput, Executor, register_executor
 from vorl_trl.execution.icbs_kernels import SOLVED, solve_worlds
-from vorl_trl.planning.astar import plan_step, yield_to_lower
-from vorl_trl.planning.executor import PLANNER, REACTIVE, ExecOutput, Executor, register_executor
+from vorl_trl.planning.planner import plan_step, yield_to_lower
 
 SEARCH = REACTIVE  # branch code of a move taken from the executor's own search (not the planner)
 

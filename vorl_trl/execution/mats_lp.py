@@ -28,6 +28,7 @@ import torch
 from vorl_trl.env.config import ConfigError
 from vorl_trl.env.dynamics import OCCUPIED
 from vorl_trl.env.world import World
+from vorl_trl.execution.base import REACTIVE, ExecOutput, Executor, register_executor
 from vorl_trl.execution.mats_lp_kernels import (
     backup,
     goal_fields,
@@ -36,7 +37,6 @@ from vorl_trl.execution.mats_lp_kernels import (
     select,
 )
 from vorl_trl.execution.policy import EpomPolicy, load_policy
-from vorl_trl.planning.executor import REACTIVE, ExecOutput, Executor, register_executor
 
 _PAD = 64  # network batches are padded to a multiple of this many rows
 _QUANTUM = 1e-4  # probabilities and values are rounded to this before the search reads them

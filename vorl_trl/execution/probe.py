@@ -24,12 +24,12 @@ from tqdm import tqdm
 
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
+from vorl_trl.execution.base import Executor
 from vorl_trl.execution.features import FEATURE_SETS
 from vorl_trl.execution.gate import GateConfig, fit_gate
 from vorl_trl.execution.hybrid import HybridExecutor, HybridExecutorConfig
-from vorl_trl.planning.astar import plan_step, yield_to_lower
-from vorl_trl.planning.distance import UNREACHABLE
-from vorl_trl.planning.executor import Executor
+from vorl_trl.planning.bfs import UNREACHABLE
+from vorl_trl.planning.planner import plan_step, yield_to_lower
 
 ALL_FEATURES = FEATURE_SETS["vorl"]
 

@@ -15,8 +15,8 @@ import torch
 
 from vorl_trl.env.observation import local_observation
 from vorl_trl.env.world import World
+from vorl_trl.execution.base import REACTIVE, ExecOutput, Executor, register_executor
 from vorl_trl.execution.policy import EpomPolicy, load_policy
-from vorl_trl.planning.executor import REACTIVE, ExecOutput, Executor, register_executor
 
 
 @dataclass

@@ -16,8 +16,7 @@ from torchrl.envs import Transform
 from vorl_trl.env import ExplorationEnv
 from vorl_trl.env.config import ConfigError
 from vorl_trl.env.dynamics import FREE
-from vorl_trl.planning.astar import goal_distances
-from vorl_trl.planning.distance import UNREACHABLE
+from vorl_trl.planning.bfs import UNREACHABLE, goal_distances
 
 REWARD = ("agents", "reward")
 ACTION = ("agents", "action")

@@ -1,4 +1,4 @@
-"""Tests for vorl_trl.planning.distance: both backends against a plain deque BFS."""
+"""Tests for vorl_trl.planning.bfs: both backends against a plain deque BFS."""
 
 from __future__ import annotations
 

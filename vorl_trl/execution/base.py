@@ -1,4 +1,5 @@
-"""The executor interface: (world, goals) -> actions, plus a registry of executors by name.
+"""The executor interface that the executors of this package implement: (world, goals) ->
+actions, plus a registry of executors by name.
 
 An executor sees the world object but a learned one reads only the local observation and its
 goal (SPEC section 4). Executors register under the name used by the Hydra `executor` group:

@@ -10,15 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
+from vorl_trl.execution.astar import AstarExecutor
+from vorl_trl.execution.base import EXECUTORS, PLANNER
 from vorl_trl.planning import UNREACHABLE, bfs_reference
-from vorl_trl.planning.astar import (
-    AstarExecutor,
-    goal_distances,
-    moves_from_distances,
-    plan_step,
-    yield_to_lower,
-)
-from vorl_trl.planning.executor import EXECUTORS, PLANNER
+from vorl_trl.planning.bfs import goal_distances
+from vorl_trl.planning.planner import moves_from_distances, plan_step, yield_to_lower
 
 MAZE = [
     ".....#....",

@@ -1,0 +1,43 @@
+"""`executor=astar`: every robot follows its shortest path on the shared map (the planner
+branch alone, `vorl_trl.planning.planner`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from vorl_trl.env.world import World
+from vorl_trl.execution.base import PLANNER, ExecOutput, Executor, register_executor
+from vorl_trl.planning.planner import plan_step, yield_to_lower
+
+
+@dataclass
+class AstarExecutorConfig:
+    """`executor=astar`: the planner alone."""
+
+    name: str = "astar"
+    avoid_robots: bool = (
+        False  # block teammates within R_s of the robot (SPEC planner.avoid_robots)
+    )
+    priority: bool = True  # a robot aiming at the cell a lower-index teammate aims at waits
+
+
+@register_executor
+class AstarExecutor(Executor):
+    """`executor=astar`: every robot follows its shortest path on the shared map (branch PLANNER)."""
+
+    name = "astar"
+
+    def __init__(self, avoid_robots: bool = False, priority: bool = True, backend: str = "auto"):
+        self.cfg = AstarExecutorConfig(avoid_robots=bool(avoid_robots), priority=bool(priority))
+        self.backend = backend
+        self.last_ok: torch.Tensor | None = None  # [B, N] bool, planner feasibility of the last act
+
+    def act(self, world: World) -> ExecOutput:
+        actions, ok, _ = plan_step(world, world.goals, self.cfg.avoid_robots, self.backend)
+        if self.cfg.priority:
+            actions = yield_to_lower(world.robot_pos, actions, world.W)
+        self.last_ok = ok
+        branch = torch.full_like(actions, PLANNER, dtype=torch.int8)
+        return ExecOutput(actions, branch)
