@@ -109,6 +109,30 @@ class FrontierAllocator(GoalProvider):
         return need
 
     def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
+        marks = self.dyn_marks
+        if marks is not None and marks.shape != world.known.shape:
+            marks = None
+        rows = need.any(1).nonzero().squeeze(1)  # [K] the worlds with a robot due
+        if rows.numel() < world.B:  # a round sees its own world only: skip the others
+            part, part_approaching = self._assign(
+                world.take(rows), need[rows], fidelity[rows], None if marks is None else marks[rows]
+            )
+            goals = world.goals.clone()
+            goals[rows] = part
+            approaching = torch.zeros_like(need)
+            approaching[rows] = part_approaching
+        else:
+            goals, approaching = self._assign(world, need, fidelity, marks)
+        if self.approaching is None or self.approaching.shape != need.shape:
+            self.approaching = torch.zeros_like(need)
+        self.approaching = torch.where(need, approaching, self.approaching)
+        return goals
+
+    def _assign(
+        self, world: World, need: torch.Tensor, fidelity: torch.Tensor, marks: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One round on `world`: (goals [B, N, 2], approaching [B, N] bool); marks: the dynamic
+        marks of these worlds (None: observed now)."""
         fr = frontier_cells(world.frontier)
         src = self.sources(world, need)
         d = None
@@ -122,16 +146,12 @@ class FrontierAllocator(GoalProvider):
         if getattr(self.cfg, "approach_unreachable", False):
             stuck = need & (index < 0) & fr.valid.any(1, keepdim=True)
             if bool(stuck.any()):
-                marks = self.dyn_marks
-                if marks is None or marks.shape != world.known.shape:
+                if marks is None:
                     marks = observe_dynamic_marks(world, None)
                 approach = approach_goals(world, stuck, fr, marks)
                 goals = torch.where(stuck.unsqueeze(2), approach, goals)
                 approaching = stuck & (approach[..., 0] >= 0)
-        if self.approaching is None or self.approaching.shape != need.shape:
-            self.approaching = torch.zeros_like(need)
-        self.approaching = torch.where(need, approaching, self.approaching)
-        return goals
+        return goals, approaching
 
     def choose(self, rnd: Round) -> torch.Tensor:
         """index [B, N] into rnd.fr (-1: no goal) for the robots of rnd.need; others ignored."""

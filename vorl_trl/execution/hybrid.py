@@ -142,10 +142,16 @@ class HybridExecutor(Executor):
         self.state: HybridState | None = None
         self._info: StepInfo | None = None  # the outcome of the last step, until `fidelity`
         self._z = self._p = self._y = self._labelled = None
+        # what `fidelity` computed for the goals of its time, for `act` to reuse for the robots
+        # whose goal the allocator kept: (goals [B, N, 2], planner distances [B, N, 5]) and
+        # (goals, the stateless policy's actions [B, N])
+        self._plan_seen: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._rl_seen: tuple[torch.Tensor, torch.Tensor] | None = None
 
     # ------------------------------------------------------------------ state
     def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
         fresh = initial_state(world.B, world.N, self.w0, self.b0, self.gate.window, world.device)
+        self._plan_seen = self._rl_seen = None
         if mask is None or self.state is None or tuple(self.state.batch_size) != (world.B, world.N):
             self.state, self._info = fresh, None
         else:
@@ -179,6 +185,7 @@ class HybridExecutor(Executor):
             st.explore_left = torch.where(start, g.window, st.explore_left)
         self.state = hysteresis(st, p, world.t, g)
         self._z, self._p = z, p
+        self._plan_seen = (world.goals.clone(), d5)
         return p
 
     def features(self, world: World, st: HybridState, a_plan: torch.Tensor, d5: torch.Tensor,
@@ -203,6 +210,8 @@ class HybridExecutor(Executor):
             }
             if any(n in NEEDS_POLICY for n in self.names):
                 a_rl, entropy = self._policy(world, advance=False)
+                if getattr(self.reactive, "h", None) is None:  # no recurrent state to advance
+                    self._rl_seen = (world.goals.clone(), a_rl)
                 extra["agreement"] = (a_rl == a_plan).float()
                 extra["policy_entropy"] = entropy
                 extra["rl_progress"] = (d5.gather(-1, a_rl.unsqueeze(-1)).squeeze(-1) < dist).float()
@@ -217,13 +226,39 @@ class HybridExecutor(Executor):
         actions = self.reactive.act(world).actions
         return actions, torch.zeros(actions.shape, device=actions.device)
 
+    def _reactive_moves(self, world: World, needed: torch.Tensor,
+                        seen: tuple[torch.Tensor, torch.Tensor] | None, a_plan: torch.Tensor,
+                        ) -> torch.Tensor:  # fmt: skip
+        """The policy's actions [B, N] wherever needed [B, N] (zeros elsewhere when none is):
+        those `fidelity` computed when every needed robot still has the goal it had then (a
+        robot's window reads its own goal only, and the whole batch ran, so they are the same
+        numbers), else a new pass."""
+        if not bool(needed.any()):
+            return torch.zeros_like(a_plan)
+        if seen is not None and seen[0].shape == world.goals.shape:
+            moved = (world.goals != seen[0]).any(-1)
+            if not bool((moved & needed).any()):
+                return seen[1]
+        return self._policy(world)[0]
+
     # ------------------------------------------------------------------ phase 2
     def act(self, world: World) -> ExecOutput:
         st, cfg, g = self._ready(world), self.cfg, self.gate
         if self._p is None or self._p.shape != (world.B, world.N):
             self.fidelity(world)
-        # the goals may have been reassigned since `fidelity`: plan for the current ones
-        a_plan, ok, dist = plan_step(world, world.goals, cfg.avoid_robots)
+        # the goals may have been reassigned since `fidelity`: plan for the current ones (a
+        # robot's search depends on its own goal only, so only those of new goals run again)
+        plan_seen, self._plan_seen = self._plan_seen, None
+        rl_seen, self._rl_seen = self._rl_seen, None
+        if plan_seen is not None and plan_seen[0].shape == world.goals.shape:
+            moved = (world.goals != plan_seen[0]).any(-1)  # [B, N]: goal reassigned since
+            d5 = plan_seen[1]
+            if bool(moved.any()):
+                fresh = plan_distances(world, world.goals, cfg.avoid_robots, want=moved)
+                d5 = torch.where(moved.unsqueeze(-1), fresh, d5)
+            a_plan, ok, dist = moves_from_distances(d5)
+        else:
+            a_plan, ok, dist = plan_step(world, world.goals, cfg.avoid_robots)
         exploring = st.explore_left > 0
         planner = executed_branch(st.s, ok, exploring, cfg.no_path, cfg.switch)
         running = ~world.done.unsqueeze(1)
@@ -235,7 +270,7 @@ class HybridExecutor(Executor):
         st.recovery_left = torch.where(fire, cfg.recovery_steps, st.recovery_left)
         on = st.recovery_left > 0
         reactive_needed = ~planner | (on & (cfg.recovery_mode == "reactive"))
-        a_rl = self._policy(world)[0] if bool(reactive_needed.any()) else torch.zeros_like(a_plan)
+        a_rl = self._reactive_moves(world, reactive_needed, rl_seen, a_plan)
         actions = torch.where(planner, a_plan, a_rl)
         if cfg.priority:
             actions = torch.where(planner, yield_to_lower(world.robot_pos, actions, world.W), actions)
@@ -262,7 +297,7 @@ class HybridExecutor(Executor):
 
     def observe(self, world: World, out: ExecOutput, info: StepInfo) -> None:
         self._info = info
-        self._p = None
+        self._p = self._plan_seen = self._rl_seen = None
         self.reactive.observe(world, out, info)
 
     @property
