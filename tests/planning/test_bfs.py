@@ -226,3 +226,28 @@ def test_bfs_reference__open_map_gives_manhattan_distance():
     rows, cols = np.indices((4, 6))
     np.testing.assert_array_equal(got, np.abs(rows - 1) + np.abs(cols - 2))
     assert got.dtype == np.int32
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), radius=st.integers(0, 4), p_occ=st.sampled_from([0.0, 0.3, 0.6]))
+def test_window_distances__backends_equal_the_bounded_reference(seed, radius, p_occ):
+    from vorl_trl.planning.bfs import window_distances
+
+    gen = torch.Generator().manual_seed(seed)
+    free, sources, valid = _random_case(gen, 3, 4, 7, 9, p_occ)
+    sources = sources.clamp_min(0)  # window_distances takes on-grid sources
+    S = 2 * radius + 1
+    ref = _expected(free, sources, valid)  # [B, K, H, W]
+    want = np.full((3, 4, S, S), UNREACHABLE, dtype=np.int32)
+    for b in range(3):
+        for k in range(4):
+            r0, c0 = (int(x) for x in sources[b, k])
+            for a in range(S):
+                for c in range(S):
+                    r, cc = r0 + a - radius, c0 + c - radius
+                    if 0 <= r < 7 and 0 <= cc < 9 and ref[b, k, r, cc] <= radius:
+                        want[b, k, a, c] = ref[b, k, r, cc]
+    for backend in BACKENDS:
+        got = window_distances(free, sources, valid, radius, backend=backend)
+        assert got.dtype == torch.int32
+        np.testing.assert_array_equal(got.numpy(), want, err_msg=backend)

@@ -446,24 +446,50 @@ def _window_field(win, S, gr, gc, has_goal, dist):  # pragma: no cover
 
 @numba.njit(cache=True, nogil=True)
 def _relax_window(win, S, gr, gc, dist):  # pragma: no cover
-    """Bellman-Ford sweeps of unit steps over the window's passable cells until none improves."""
+    """The window BFS (numba backend of `observation.relax_window`): shortest unit-step paths
+    inside the window into its passable cells (no obstacle, or the goal cell) from the cells
+    whose dist [S, S] is below 1 << 20 (their initial values), in place. A BFS queue merged with
+    the sources sorted by initial value expands every cell in order of distance, once (the
+    fixed point that relaxing until no cell improves reaches)."""
     R = S // 2
-    changed = True
-    while changed:
-        changed = False
-        for r in range(S):
-            for c in range(S):
-                h = abs(gr - (r - R)) + abs(gc - (c - R))
-                if win[0, r, c] > 0.5 and h != 0:
-                    continue
-                best = dist[r, c]
-                for a in range(1, 5):
-                    rr, cc = r + _DR[a], c + _DC[a]
-                    if 0 <= rr < S and 0 <= cc < S and dist[rr, cc] + 1 < best:
-                        best = dist[rr, cc] + 1
-                if best < dist[r, c]:
-                    dist[r, c] = best
-                    changed = True
+    n = S * S
+    flat = dist.reshape(n)
+    buf = np.empty(2 * n, dtype=np.int64)
+    src, queue = buf[:n], buf[n:]  # the sources by initial value; the BFS queue
+    m = 0
+    for k in range(n):  # insertion sort: a window has few sources
+        v = flat[k]
+        if v < (1 << 20):
+            p = m
+            while p > 0 and flat[src[p - 1]] > v:
+                src[p] = src[p - 1]
+                p -= 1
+            src[p] = k
+            m += 1
+    # a source's initial value is still flat[k] when it is reached in this order, unless a
+    # nearer source got there first (then flat[k] is smaller and it is skipped as stale)
+    start = np.empty(m, dtype=np.int64)
+    for p in range(m):
+        start[p] = flat[src[p]]
+    head = tail = s = 0
+    while s < m or head < tail:
+        if head < tail and (s == m or flat[queue[head]] <= start[s]):
+            k = queue[head]
+            head += 1
+        else:
+            k = src[s]
+            s += 1
+            if start[s - 1] > flat[k]:
+                continue
+        d = flat[k] + 1
+        r, c = k // S, k % S
+        for a in range(1, 5):
+            rr, cc = r + _DR[a], c + _DC[a]
+            if 0 <= rr < S and 0 <= cc < S and d < dist[rr, cc]:
+                if win[0, rr, cc] <= 0.5 or abs(gr - (rr - R)) + abs(gc - (cc - R)) == 0:
+                    dist[rr, cc] = d
+                    queue[tail] = rr * S + cc
+                    tail += 1
 
 
 def _action_mask_kernel(known, robot_pos, out_mask):

@@ -337,15 +337,20 @@ def voronoi_distances(
 
 
 def window_distances(
-    free: torch.Tensor, sources: torch.Tensor, valid: torch.Tensor, radius: int
+    free: torch.Tensor,
+    sources: torch.Tensor,
+    valid: torch.Tensor,
+    radius: int,
+    backend: str = "auto",
 ) -> torch.Tensor:
     """BFS distances up to `radius` inside each source's Chebyshev-radius window.
 
-    A path of length <= radius stays inside that window, so a relaxation on [B, K, S, S]
-    windows (S = 2 radius + 1) gives the exact BFS distance whenever it is at most `radius`.
-    free [B, H, W] bool; sources [B, K, 2]; valid [B, K]. Returns [B, K, S, S] int32 (window
-    cell (a, b) is grid cell source + (a - radius, b - radius)): the distance when <= radius,
-    UNREACHABLE otherwise, off the grid and for invalid sources. The source is traversable.
+    A path of length <= radius stays inside that window, so a search stopped at distance
+    `radius` (numba) or a relaxation on [B, K, S, S] windows (torch; S = 2 radius + 1) gives the
+    exact BFS distance whenever it is at most `radius`. free [B, H, W] bool; sources [B, K, 2];
+    valid [B, K]. Returns [B, K, S, S] int32 (window cell (a, b) is grid cell source +
+    (a - radius, b - radius)): the distance when <= radius, UNREACHABLE otherwise, off the grid
+    and for invalid sources. The source is traversable.
     """
     B, H, W = free.shape
     K = sources.shape[1]
@@ -355,13 +360,21 @@ def window_distances(
     rows = sources[..., 0:1, None] + off.view(1, 1, S, 1)  # [B, K, S, 1]
     cols = sources[..., 1:2, None] + off.view(1, 1, 1, S)  # [B, K, 1, S]
     inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)  # [B, K, S, S]
+    if resolve_backend(backend, dev) == "numba":
+        if B * K == 0:
+            return torch.full((B, K, S, S), UNREACHABLE, dtype=torch.int32, device=dev)
+        grids, Wp = _pad(free)
+        cells = torch.stack(torch.broadcast_tensors(rows, cols), -1).view(B * K, S * S, 2)
+        read = _pad_cells(cells, inside.view(B * K, S * S), H, W, Wp)  # [B*K, S*S]
+        src = _pad_cells(sources, valid, H, W, Wp).reshape(B * K, 1)
+        out = _run(grids, np.arange(B * K) // K, src, read=read, Wp=Wp, max_d=radius)
+        return torch.from_numpy(out).view(B, K, S, S).to(dev)
     idx = (rows.clamp(0, H - 1) * W + cols.clamp(0, W - 1)).reshape(B, K * S * S)
     open_ = free.reshape(B, H * W).gather(1, idx).view(B, K, S, S) & inside
     source = torch.zeros(B, K, S, S, dtype=torch.bool, device=dev)
     source[:, :, radius, radius] = valid
-    big = UNREACHABLE
-    init = torch.where(source, 0, big).view(B * K, S, S)
-    d = relax_window(init, (open_ | source).view(B * K, S, S), big, steps=radius)
+    init = torch.where(source, 0, UNREACHABLE).view(B * K, S, S)
+    d = relax_window(init, (open_ | source).view(B * K, S, S), UNREACHABLE, steps=radius)
     return d.view(B, K, S, S).to(torch.int32)
 
 
