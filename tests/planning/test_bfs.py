@@ -229,7 +229,9 @@ def test_bfs_reference__open_map_gives_manhattan_distance():
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 10_000), radius=st.integers(0, 4), p_occ=st.sampled_from([0.0, 0.3, 0.6]))
+@given(
+    seed=st.integers(0, 10_000), radius=st.integers(0, 4), p_occ=st.sampled_from([0.0, 0.3, 0.6])
+)
 def test_window_distances__backends_equal_the_bounded_reference(seed, radius, p_occ):
     from vorl_trl.planning.bfs import window_distances
 

@@ -144,8 +144,9 @@ class HybridExecutor(Executor):
         self._z = self._p = self._y = self._labelled = None
         # what `fidelity` computed for the goals of its time, for `act` to reuse for the robots
         # whose goal the allocator kept: (goals [B, N, 2], planner distances [B, N, 5]) and
-        # (goals, the stateless policy's actions [B, N])
-        self._plan_seen: tuple[torch.Tensor, torch.Tensor] | None = None
+        # (goals, the stateless policy's actions [B, N]); the map does not change before `act`,
+        # so the traversable cells [B, H, W] come along
+        self._plan_seen: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
         self._rl_seen: tuple[torch.Tensor, torch.Tensor] | None = None
 
     # ------------------------------------------------------------------ state
@@ -167,7 +168,8 @@ class HybridExecutor(Executor):
     def fidelity(self, world: World) -> torch.Tensor:
         """Features, p_{i,t}, online update and hysteresis for the current state; [B, N]."""
         st, g = self._ready(world), self.gate
-        d5 = plan_distances(world, world.goals, self.cfg.avoid_robots)  # [B, N, 5]
+        free = world.traversable()  # [B, H, W]
+        d5 = plan_distances(world, world.goals, self.cfg.avoid_robots, free=free)  # [B, N, 5]
         a_plan, ok, dist = moves_from_distances(d5)
         density = dynamic_density(world)
         if self._info is not None:
@@ -185,7 +187,7 @@ class HybridExecutor(Executor):
             st.explore_left = torch.where(start, g.window, st.explore_left)
         self.state = hysteresis(st, p, world.t, g)
         self._z, self._p = z, p
-        self._plan_seen = (world.goals.clone(), d5)
+        self._plan_seen = (world.goals.clone(), d5, free)
         return p
 
     def features(self, world: World, st: HybridState, a_plan: torch.Tensor, d5: torch.Tensor,
@@ -254,7 +256,8 @@ class HybridExecutor(Executor):
             moved = (world.goals != plan_seen[0]).any(-1)  # [B, N]: goal reassigned since
             d5 = plan_seen[1]
             if bool(moved.any()):
-                fresh = plan_distances(world, world.goals, cfg.avoid_robots, want=moved)
+                fresh = plan_distances(world, world.goals, cfg.avoid_robots, want=moved,
+                                       free=plan_seen[2])  # fmt: skip
                 d5 = torch.where(moved.unsqueeze(-1), fresh, d5)
             a_plan, ok, dist = moves_from_distances(d5)
         else:

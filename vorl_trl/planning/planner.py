@@ -42,16 +42,19 @@ def plan_distances(
     avoid_robots: bool = False,
     backend: str = "auto",
     want: torch.Tensor | None = None,
+    free: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The planner's BFS distances to `goals` from each robot's cell and its 4 neighbours over
     `World.traversable` ([B, N, 5] int32, see `goal_distances`); `want` [B, N] bool (None: all)
-    limits the searches to those robots (the others read UNREACHABLE)."""
+    limits the searches to those robots (the others read UNREACHABLE); `free` [B, H, W]: the
+    world's `traversable()` when the caller has it already."""
     goals = world.goals if goals is None else goals
     valid = (goals[..., 0] >= 0) & ~world.done.unsqueeze(1)
     if want is not None:
         valid = valid & want
     radius = world.cfg.sense_radius if avoid_robots else None
-    return goal_distances(world.traversable(), world.robot_pos, goals, valid, radius, backend)
+    free = world.traversable() if free is None else free
+    return goal_distances(free, world.robot_pos, goals, valid, radius, backend)
 
 
 def yield_to_lower(robot_pos: torch.Tensor, actions: torch.Tensor, W: int) -> torch.Tensor:
