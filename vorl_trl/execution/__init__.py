@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from vorl_trl.execution.astar import AstarExecutor, AstarExecutorConfig
-from vorl_trl.execution.base import EXECUTORS, Executor, RandomExecutor, register_executor
+from vorl_trl.execution.base import EXECUTORS, Executor, RandomExecutor
 from vorl_trl.execution.hybrid import (
     HybridExecutor,
     HybridExecutorConfig,
@@ -21,7 +21,6 @@ __all__ = [
     "AstarExecutorConfig",
     "Executor",
     "RandomExecutor",
-    "register_executor",
     "EpomPolicy",
     "HybridExecutor",
     "HybridExecutorConfig",

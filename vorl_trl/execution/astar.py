@@ -8,10 +8,11 @@ from dataclasses import dataclass
 import torch
 
 from vorl_trl.env.world import World
-from vorl_trl.execution.base import PLANNER, ExecOutput, Executor, register_executor
+from vorl_trl.execution.base import EXECUTORS, PLANNER, ExecOutput, Executor
 from vorl_trl.planning.planner import plan_step, yield_to_lower
 
 
+@EXECUTORS.register
 @dataclass
 class AstarExecutorConfig:
     """`executor=astar`: the planner alone."""
@@ -22,12 +23,13 @@ class AstarExecutorConfig:
     )
     priority: bool = True  # a robot aiming at the cell a lower-index teammate aims at waits
 
+    @staticmethod
+    def associated_class() -> type:
+        return AstarExecutor
 
-@register_executor
+
 class AstarExecutor(Executor):
     """`executor=astar`: every robot follows its shortest path on the shared map (branch PLANNER)."""
-
-    name = "astar"
 
     def __init__(self, avoid_robots: bool = False, priority: bool = True, backend: str = "auto"):
         self.cfg = AstarExecutorConfig(avoid_robots=bool(avoid_robots), priority=bool(priority))

@@ -30,12 +30,12 @@ from vorl_trl.execution.algorithm import (
     window_sum,
 )
 from vorl_trl.execution.base import (
+    EXECUTORS,
     PLANNER,
     REACTIVE,
     RECOVERY,
     ExecOutput,
     Executor,
-    register_executor,
 )
 from vorl_trl.execution.features import (
     NEEDS_POLICY,
@@ -59,6 +59,7 @@ WARM_GATE = Path(__file__).resolve().parent.parent / "assets" / "gate_warm.pt"
 RECOVERY_TRIGGERS = ("infeasible", "stall", "oscillation")
 
 
+@EXECUTORS.register
 @dataclass
 class HybridExecutorConfig:
     """`executor=hybrid`. Recovery constants are ours: the paper names the triggers only.
@@ -96,6 +97,10 @@ class HybridExecutorConfig:
             raise ValueError("executor.recovery_steps and executor.oscillation_switches must be >= 1")
         return self
 
+    @staticmethod
+    def associated_class() -> type:
+        return HybridExecutor
+
 
 def initial_gate(gate: GateConfig, names: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
     """(w0 [F], b0 []) of `gate`: frozen weights, cold zeros, or the warm checkpoint; b0 plus
@@ -113,12 +118,10 @@ def initial_gate(gate: GateConfig, names: tuple[str, ...]) -> tuple[torch.Tensor
     raise ValueError(f"gate.init must be 'cold' or 'warm', got {gate.init!r}")
 
 
-@register_executor
 class HybridExecutor(Executor):
     """Fidelity-gated switch between the planner and a reactive executor, with recovery and
     online adaptation of the per-robot gate (w_i, b_i)."""
 
-    name = "hybrid"
     gated = True  # takes the evaluator's `gate` group
 
     @classmethod
@@ -309,6 +312,7 @@ class HybridExecutor(Executor):
         return self.state.recoveries
 
 
+@EXECUTORS.register
 @dataclass
 class RuleExecutorConfig:
     """`executor=rule`: planner, reactive policy when the planner has no path ("Base"). With
@@ -322,13 +326,15 @@ class RuleExecutorConfig:
     gate_checkpoint: str | None = None  # None = the shipped warm gate of `features`
     features: str = "vorl"  # the warm gate's feature set (gate.features)
 
+    @staticmethod
+    def associated_class() -> type:
+        return RuleExecutor
 
-@register_executor
+
 class RuleExecutor(HybridExecutor):
     """The fixed rule of the ablation: planner, reactive when the planner has no path; no
     hysteresis, no recovery. Its p (warm gate, static) only feeds the allocator."""
 
-    name = "rule"
     gated = False
 
     @classmethod

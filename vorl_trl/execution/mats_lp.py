@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vorl_trl.env.config import ConfigError
 from vorl_trl.env.dynamics import OCCUPIED
 from vorl_trl.env.world import World
-from vorl_trl.execution.base import REACTIVE, ExecOutput, Executor, register_executor
+from vorl_trl.errors import ConfigError
+from vorl_trl.execution.base import EXECUTORS, REACTIVE, ExecOutput, Executor
 from vorl_trl.execution.mats_lp_kernels import (
     backup,
     goal_fields,
@@ -42,6 +42,7 @@ _PAD = 64  # network batches are padded to a multiple of this many rows
 _QUANTUM = 1e-4  # probabilities and values are rounded to this before the search reads them
 
 
+@EXECUTORS.register
 @dataclass
 class MatsLpExecutorConfig:
     """`executor=mats_lp`: the published parameters of MATS-LP (reference implementation's
@@ -78,12 +79,14 @@ class MatsLpExecutorConfig:
                 raise ConfigError(f"executor.{key} must be a finite number in {interval}, got {value!r}")
         return self
 
+    @staticmethod
+    def associated_class() -> type:
+        return MatsLpExecutor
 
-@register_executor
+
 class MatsLpExecutor(Executor):
     """One MCTS per robot, all trees batched; branch REACTIVE (a learned prior's search)."""
 
-    name = "mats_lp"
     stale_marks = "blocked"  # its prior, the reactive policy, sees every mark as an obstacle
 
     @classmethod

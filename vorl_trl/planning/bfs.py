@@ -18,7 +18,7 @@ Every search here is one breadth-first expansion (`_search`) with its stop rule 
 Two backends give identical results (`backend`: "numba", "torch" or "auto" = numba for CPU
 tensors, torch otherwise, `resolve_backend`):
 
-* ``"numba"`` (CPU): queue BFS per search in one parallel `njit` kernel (`_bfs_kernel`) on maps
+* ``"numba"`` (CPU): queue BFS per search in one `njit` kernel (`_bfs_kernel`, its parallel build from `PARALLEL_SEARCHES` searches) on maps
   padded by a closed border (`_pad`), writing only the cells each caller reads.
 * ``"torch"`` (any device): a masked 4-neighbour wavefront on tensors (all fields at once,
   dilation by shifted slices, convergence checked only every few steps, so that there is no host
@@ -39,7 +39,9 @@ import numba
 import numpy as np
 import torch
 
+from vorl_trl.env.kernels import _dispatch
 from vorl_trl.env.observation import relax_window
+from vorl_trl.timing import timed
 
 __all__ = [
     "UNREACHABLE",
@@ -74,6 +76,7 @@ def resolve_backend(backend: str, device: torch.device) -> str:
 # --------------------------------------------------------------------------- full fields
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def distance_fields(
     free: torch.Tensor,
     sources: torch.Tensor,
@@ -179,6 +182,7 @@ def bfs_reference(free_np: np.ndarray, src: tuple[int, int]) -> np.ndarray:
 # --------------------------------------------------------------------------- the planner's
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def goal_distances(
     free: torch.Tensor,
     robot_pos: torch.Tensor,
@@ -189,8 +193,8 @@ def goal_distances(
 ) -> torch.Tensor:
     """BFS distance to each robot's goal from the robot's cell and its 4 neighbours.
 
-    free [B, H, W] bool traversable cells; robot_pos, goals [B, N, 2] long; valid [B, N] bool
-    (False: no plan wanted). The robot's own cell is traversable. With `block_radius` r,
+    free [B, H, W] bool traversable cells, or [B, N, H, W]: robot i's own map (comm=limited);
+    robot_pos, goals [B, N, 2] long; valid [B, N] bool (False: no plan wanted). The robot's own cell is traversable. With `block_radius` r,
     teammates within Chebyshev r of robot i are not traversable for robot i (the goal cell stays
     traversable). Returns [B, N, 5] int32: distance at the robot's cell, then at the cells of
     actions 1..4 (up, down, left, right); UNREACHABLE where there is no path, off the grid, or
@@ -198,9 +202,23 @@ def goal_distances(
     may be UNREACHABLE with the numba backend (its search stops at the robot); entries smaller
     than the robot's are exact.
     """
-    B, H, W = free.shape
+    B, H, W = free.shape[0], free.shape[-2], free.shape[-1]
     N = robot_pos.shape[1]
     dev = free.device
+    if free.dim() == 4:  # per-robot maps: B * N worlds of one robot, teammates blocked by hand
+        blocked = _teammates_near(robot_pos, block_radius) if block_radius is not None else None
+        one = goal_distances(free.reshape(B * N, H, W), robot_pos.reshape(B * N, 1, 2),
+                             goals.reshape(B * N, 1, 2), valid.reshape(B * N, 1), None, backend)  # fmt: skip
+        if blocked is None:
+            return one.view(B, N, 5)
+        free = free.reshape(B * N, H, W).clone()
+        cells = blocked.view(B * N, N, 2)
+        rows = torch.arange(B * N, device=dev).unsqueeze(1).expand(B * N, N)
+        own_goal = (cells == goals.reshape(B * N, 1, 2)).all(-1)
+        keep = (cells[..., 0] >= 0) & ~own_goal  # the goal cell stays traversable
+        free[rows[keep], cells[..., 0][keep], cells[..., 1][keep]] = False
+        return goal_distances(free, robot_pos.reshape(B * N, 1, 2), goals.reshape(B * N, 1, 2),
+                              valid.reshape(B * N, 1), None, backend).view(B, N, 5)  # fmt: skip
     inb = (goals[..., 0] >= 0) & (goals[..., 0] < H) & (goals[..., 1] >= 0) & (goals[..., 1] < W)
     valid = valid & inb
     backend = resolve_backend(backend, dev)
@@ -261,6 +279,7 @@ def _goal_distances_torch(free, robot_pos, goals, valid, blocked) -> torch.Tenso
 # --------------------------------------------------------------------------- the allocators'
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def frontier_distances(
     free: torch.Tensor,
     sources: torch.Tensor,
@@ -299,6 +318,7 @@ def frontier_distances(
     return torch.from_numpy(out).view(B, K, F).to(dev)
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def voronoi_distances(
     free: torch.Tensor,
     sources: torch.Tensor,
@@ -336,6 +356,7 @@ def voronoi_distances(
 # --------------------------------------------------------------------------- windows
 
 
+@timed("bfs")  # the benchmarks' BFS share (vorl_trl.timing)
 def window_distances(
     free: torch.Tensor,
     sources: torch.Tensor,
@@ -498,7 +519,7 @@ def _run(grids, grid_of, src, *, read, Wp, closed=None, targets=None, target_of=
     if targets is None:
         targets, target_of = _NONE, np.zeros(M, dtype=np.int64)
     closed = np.full((M, 0), -1, dtype=np.int64) if closed is None else closed
-    chunks = max(1, min(M, 4 * numba.get_num_threads()))
+    chunks = max(1, min(M, 4 * numba.get_num_threads())) if M >= PARALLEL_SEARCHES else 1
     cells = grids.shape[1]
     scratch = [np.zeros((chunks, cells), dtype=np.int32)]  # stamps: 0 = never visited
     scratch += [np.empty((chunks, cells), dtype=np.int32) for _ in range(3)]  # dist, label, queue
@@ -589,8 +610,7 @@ def _search(grid, src, closed, targets, Wp, mark, first_level, finish_level, max
                 lab[j] = li
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def _bfs_kernel(grids, grid_of, src, closed, targets, target_of, read, read_of, Wp,
+def _bfs_kernel_impl(grids, grid_of, src, closed, targets, target_of, read, read_of, Wp,
                 first_level, finish_level, max_d, labels, stamps, dists, labs, queues):  # fmt: skip  # pragma: no cover
     """M searches (`_search`) in parallel chunks: search n runs on grids[grid_of[n]] from
     src[n] with closed[n] shut and the stop rules on targets[target_of[n]], then reads its
@@ -617,3 +637,9 @@ def _bfs_kernel(grids, grid_of, src, closed, targets, target_of, read, read_of, 
                     if labels:
                         out_l[n, q] = lab[c]
     return out, out_l
+
+
+# Below this many searches one call is too short to pay for waking the workers (40x40 / 4 robots
+# / 100 worlds: 400 planner searches of a few cells each); the serial build runs.
+PARALLEL_SEARCHES = 512
+_bfs_kernel = _dispatch(_bfs_kernel_impl, lambda args: args[2].shape[0] >= PARALLEL_SEARCHES)
