@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from vorl_trl.execution.astar import AstarExecutor, AstarExecutorConfig
 from vorl_trl.execution.base import EXECUTORS, Executor, RandomExecutor
+from vorl_trl.execution.dhc import DhcExecutor, DhcExecutorConfig, PicoExecutor, PicoExecutorConfig
 from vorl_trl.execution.hybrid import (
     HybridExecutor,
     HybridExecutorConfig,
@@ -21,6 +22,8 @@ __all__ = [
     "AstarExecutorConfig",
     "Executor",
     "RandomExecutor",
+    "DhcExecutor",
+    "DhcExecutorConfig",
     "EpomPolicy",
     "HybridExecutor",
     "HybridExecutorConfig",
@@ -28,6 +31,8 @@ __all__ = [
     "IcbsExecutorConfig",
     "MatsLpExecutor",
     "MatsLpExecutorConfig",
+    "PicoExecutor",
+    "PicoExecutorConfig",
     "PolicyConfig",
     "RlExecutor",
     "RlExecutorConfig",
