@@ -8,7 +8,7 @@ import torch
 from vorl_trl.env import ConfigError, EnvConfig, World
 from vorl_trl.env.comm import COUNTS, CommChannel, CommConfig
 from vorl_trl.env.dynamics import UNKNOWN, window_cells
-from vorl_trl.planning.executor import RandomExecutor
+from vorl_trl.execution.base import RandomExecutor
 
 SMALL = dict(size=16, robots=4, dynamic_obstacles=3, max_steps=50)
 

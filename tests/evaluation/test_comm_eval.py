@@ -21,9 +21,10 @@ from vorl_trl.evaluation.config import EvalConfig
 from vorl_trl.evaluation.record import check_record, read_episode
 from vorl_trl.evaluation.rollout import rollout
 from vorl_trl.evaluation.runner import prepare, run_setting
+from vorl_trl.execution.astar import AstarExecutorConfig
 from vorl_trl.execution.gate import GateConfig
 from vorl_trl.execution.hybrid import HybridExecutorConfig
-from vorl_trl.planning.astar import AstarExecutorConfig, goal_distances
+from vorl_trl.planning.bfs import goal_distances
 
 TINY = dict(size=16, robots=3, dynamic_obstacles=3, max_steps=60)
 

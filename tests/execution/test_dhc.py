@@ -8,6 +8,7 @@ import torch
 from tests.hand_worlds import hand_world
 from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.goals import NearestFrontierGoals
+from vorl_trl.execution.base import EXECUTORS
 from vorl_trl.execution.dhc import (
     DhcExecutor,
     DhcNet,
@@ -18,7 +19,6 @@ from vorl_trl.execution.dhc import (
     goal_fields,
     heuristic_channels,
 )
-from vorl_trl.planning.executor import EXECUTORS
 
 TINY = dict(cnn_channels=8, res_blocks=1, hidden=16, comm_dim=8)
 

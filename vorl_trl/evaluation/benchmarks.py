@@ -17,8 +17,8 @@ import vorl_trl.allocation  # noqa: F401 - registers the frontier allocators
 from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.goals import ALLOCATORS
 from vorl_trl.errors import ConfigError
+from vorl_trl.execution.astar import AstarExecutor
 from vorl_trl.execution.loop import run_step
-from vorl_trl.planning.astar import AstarExecutor
 from vorl_trl.timing import Stopwatch
 
 

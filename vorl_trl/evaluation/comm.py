@@ -23,7 +23,7 @@ import torch
 
 from vorl_trl.env.comm import CommChannel, CommConfig
 from vorl_trl.env.goals import GoalProvider
-from vorl_trl.planning.executor import ExecOutput, Executor
+from vorl_trl.execution.base import ExecOutput, Executor
 
 
 class RobotMapView:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from vorl_trl.execution.astar import AstarExecutor, AstarExecutorConfig
+from vorl_trl.execution.base import EXECUTORS, Executor, RandomExecutor
 from vorl_trl.execution.dhc import DhcExecutor, DhcExecutorConfig, PicoExecutor, PicoExecutorConfig
 from vorl_trl.execution.hybrid import (
     HybridExecutor,
@@ -15,6 +17,11 @@ from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy, mak
 from vorl_trl.execution.rl_executor import RlExecutor, RlExecutorConfig
 
 __all__ = [
+    "EXECUTORS",
+    "AstarExecutor",
+    "AstarExecutorConfig",
+    "Executor",
+    "RandomExecutor",
     "DhcExecutor",
     "DhcExecutorConfig",
     "EpomPolicy",

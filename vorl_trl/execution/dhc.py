@@ -30,9 +30,9 @@ from torch import nn
 from vorl_trl.env.dynamics import UNKNOWN
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
+from vorl_trl.execution.base import EXECUTORS, REACTIVE, ExecOutput, Executor
 from vorl_trl.integrity import load_verified
-from vorl_trl.planning.distance import UNREACHABLE, distance_fields
-from vorl_trl.planning.executor import EXECUTORS, REACTIVE, ExecOutput, Executor
+from vorl_trl.planning.bfs import UNREACHABLE, distance_fields
 
 DHC_CHANNELS = ("obstacle", "robots", "h_up", "h_down", "h_left", "h_right")
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
