@@ -286,11 +286,11 @@ class DhcExecutor(Executor):
     """Every robot takes the masked argmax of its Q-values; branch = REACTIVE. The GRU state
     persists over the episode (zeroed at reset)."""
 
-    name = "dhc"
+    algo = "dhc"  # the shipped checkpoint's name
 
     def __init__(self, checkpoint: str | Path | None = None, device="cpu", net: DhcNet | None = None):
         self.device = torch.device(device)
-        self.net = net if net is not None else load_dhc_net(checkpoint, self.name, self.device)
+        self.net = net if net is not None else load_dhc_net(checkpoint, self.algo, self.device)
         self.net.eval()
         self.h: torch.Tensor | None = None  # [B, N, hidden]
         self.last_mask: torch.Tensor | None = None  # [B, N, N] comm mask of the last step
@@ -314,7 +314,7 @@ class DhcExecutor(Executor):
 class PicoExecutor(DhcExecutor):
     """PICO: DHC with the learned priority topology (the checkpoint's net has the head)."""
 
-    name = "pico"
+    algo = "pico"
 
 
 def net_config_dict(net: DhcNet) -> dict:

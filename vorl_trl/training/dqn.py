@@ -316,8 +316,9 @@ def _stop_types():
 
 
 def _allocator(cfg: DqnTrainConfig):
-    """The `allocator` option's config dataclass with its defaults (ConfigError: not registered)."""
-    from vorl_trl.allocation import ALLOCATORS
+    """The `allocator` option named by `cfg.allocator`, at its defaults (ConfigError if unknown)."""
+    import vorl_trl.allocation  # noqa: F401 - registers the frontier allocators
+    from vorl_trl.env.goals import ALLOCATORS
 
     return ALLOCATORS.config(cfg.allocator)()
 
