@@ -87,7 +87,7 @@ class CommExecutor(Executor):
 
     def __init__(self, inner: Executor, channel: CommChannel):
         self.inner, self.channel = inner, channel
-        self.name = inner.name
+        self.name = getattr(inner, "name", type(inner).__name__)
         self.stale_marks = inner.stale_marks
 
     def view(self, world) -> RobotMapView:
