@@ -59,6 +59,7 @@ def main() -> None:
     p.add_argument("--loss", type=float, default=0.2)
     p.add_argument("--relay", action="store_true")
     p.add_argument("--bandwidth", type=int, default=None)
+    p.add_argument("--resync", type=int, default=CommConfig.resync)
     p.add_argument("--backend", default="auto")
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--rounds", type=int, default=3)
@@ -66,7 +67,7 @@ def main() -> None:
     a = p.parse_args()
     env = EnvConfig(size=a.size, robots=a.robots, dynamic_obstacles=a.dynamic)
     comm = CommConfig(name="limited", range=a.range, delay=a.delay, loss=a.loss, relay=a.relay,
-                      bandwidth=a.bandwidth, backend=a.backend)  # fmt: skip
+                      bandwidth=a.bandwidth, resync=a.resync, backend=a.backend)  # fmt: skip
     gen = torch.Generator(device=a.device).manual_seed(0)
     ideal_w = World(env, a.batch, seed=0, device=a.device)
     limited_w = World(env, a.batch, seed=0, device=a.device)

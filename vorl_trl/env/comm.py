@@ -32,7 +32,7 @@ here (any device).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import torch
 
@@ -129,9 +129,9 @@ class CommState:
     slot_fid: torch.Tensor  # [S, B, N] float
     slot_val: torch.Tensor  # [S, B, N, HW] int8 (torch) or [S, B, N, HW] int8 list (numba)
     slot_stamp: torch.Tensor  # [S, B, N, HW] int16, -1 not in the message (torch) / list
-    slot_cell: torch.Tensor | None  # numba: [S, B, N, HW] int32 cells of the message list
+    slot_cell: torch.Tensor | None  # numba: [S, B, N, HW] int16 (int32 past 32767 cells) cells
     slot_len: torch.Tensor | None  # numba: [S, B, N] int32 list lengths
-    queue: torch.Tensor | None  # numba: [B, N, HW] int32 outbox FIFO (ring)
+    queue: torch.Tensor | None  # numba: [B, N, HW] int16 / int32 outbox FIFO (ring) of cells
     qhead: torch.Tensor | None  # numba: [B, N] int32
     qlen: torch.Tensor | None  # numba: [B, N] int32
 
@@ -174,15 +174,16 @@ class CommChannel:
         """Start the worlds where mask [B] is True (all when None) afresh at their current
         (t = 0) sensing: own windows, the team's start positions known to all (the deployment
         hand-shake), then the step-0 exchange."""
-        fresh = _empty_state(self.B, self.N, self.H * self.W, self.cfg.delay + 1,
-                             self.backend, self.device)  # fmt: skip
-        fresh.mate_pos.copy_(world.robot_pos.unsqueeze(1).expand_as(fresh.mate_pos))
         if mask is None:
-            self.state, self.history = fresh, []
+            self.state = _empty_state(self.B, self.N, self.H * self.W, self.cfg.delay + 1,
+                                      self.backend, self.device)  # fmt: skip
+            self.history = []
             stepped = torch.ones(self.B, dtype=torch.bool, device=self.device)
         else:
             stepped = mask.to(self.device)
-            _copy_rows(self.state, fresh, stepped)
+            _clear_rows(self.state, stepped)
+        st = self.state
+        st.mate_pos[stepped] = world.robot_pos[stepped].unsqueeze(1).expand(-1, self.N, -1, -1)
         self._exchange(world, stepped)
 
     def step(self, world, stepped: torch.Tensor) -> None:
@@ -308,21 +309,30 @@ class RobotViews:
         return x[self.diagonal].view(self.B // self.N, self.N, *x.shape[2:])
 
 
-def _copy_rows(st: CommState, fresh: CommState, mask: torch.Tensor) -> None:
-    """st's worlds where mask [B] is True take fresh's values (slots: dimension 1)."""
-    for f in fields(CommState):
-        old, new = getattr(st, f.name), getattr(fresh, f.name)
-        if old is None:
-            continue
-        if f.name.startswith("slot_"):
-            old[:, mask.to(old.device)] = new[:, mask.to(old.device)]
-        else:
-            old[mask.to(old.device)] = new[mask.to(old.device)]
+# the value every per-world field starts from (see _empty_state); message contents need none:
+# a slot is read only at the step after the one that wrote it in full (slot_time says which)
+_START = {"maps": 0, "stamp": -1, "rank": -1, "team_seen": False, "mate_goal": -1,
+          "mate_fid": 1.0, "mate_time": -1, "fidelity": 1.0, "counts": 0, "qhead": 0, "qlen": 0}
+_SLOT_START = {"slot_time": -1, "slot_deliver": False, "slot_goal": -1, "slot_len": 0}
+
+
+def _clear_rows(st: CommState, mask: torch.Tensor) -> None:
+    """The worlds where mask [B] is True back to their start (mate_pos: by the caller), in
+    place: no full-size allocation when a few worlds of a large batch restart."""
+    for name, value in _START.items():
+        x = getattr(st, name)
+        if x is not None:
+            x[mask.to(x.device)] = value
+    for name, value in _SLOT_START.items():
+        x = getattr(st, name)
+        if x is not None:
+            x[:, mask.to(x.device)] = value
 
 
 def _empty_state(B: int, N: int, HW: int, S: int, backend: str, dev: torch.device) -> CommState:
     i16 = torch.int16
     lists = backend == "numba"
+    cell_dtype = torch.int16 if HW <= torch.iinfo(torch.int16).max else torch.int32  # cell ids
     return CommState(
         maps=torch.zeros(B, N, HW, dtype=torch.int8, device=dev),
         stamp=torch.full((B, N, HW), -1, dtype=i16, device=dev),
@@ -344,9 +354,9 @@ def _empty_state(B: int, N: int, HW: int, S: int, backend: str, dev: torch.devic
         slot_stamp=(torch.empty if lists else torch.full)(
             *((S, B, N, HW),) if lists else ((S, B, N, HW), -1), dtype=i16, device=dev
         ),
-        slot_cell=torch.empty(S, B, N, HW, dtype=torch.int32) if lists else None,
+        slot_cell=torch.empty(S, B, N, HW, dtype=cell_dtype) if lists else None,
         slot_len=torch.zeros(S, B, N, dtype=torch.int32) if lists else None,
-        queue=torch.empty(B, N, HW, dtype=torch.int32) if lists else None,
+        queue=torch.empty(B, N, HW, dtype=cell_dtype) if lists else None,
         qhead=torch.zeros(B, N, dtype=torch.int32) if lists else None,
         qlen=torch.zeros(B, N, dtype=torch.int32) if lists else None,
     )

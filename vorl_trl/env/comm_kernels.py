@@ -46,7 +46,7 @@ def _channel_kernel(
 ):  # fmt: skip
     """One channel step of every world b with stepped[b]. Shapes as in CommState (numba
     lists); known [B, H, W] the world's map; rng < 0: unlimited range; bandwidth < 0: all;
-    scratch: best [B, HW] int32 all -1 (left so), touched / fresh [B, HW] int32, near / ok
+    scratch: best [B, HW] int32 all -1 (left so: a received cell's value before the step), touched / fresh [B, HW] int32, near / ok
     [B, N, N] bool, stack [B, N] int64."""
     B, N, HW = maps.shape
     H, W = known.shape[1], known.shape[2]
@@ -170,18 +170,22 @@ def _channel_kernel(
         if tb < delay or send != tb - delay:
             continue
         for j in range(N):
+            # newest stamp wins, in any order (equal stamps carry equal values); a cell's value
+            # before this phase is kept at its first change, to tell which cells changed
             nt = 0
             for i in range(N):
                 if not slot_deliver[g, b, i, j]:
                     continue
                 for e in range(slot_len[g, b, i]):
                     cell = slot_cell[g, b, i, e]
-                    key = np.int32(slot_stamp[g, b, i, e]) * 4 + np.int32(slot_val[g, b, i, e])
-                    if best[b, cell] < 0:
-                        touched[b, nt] = cell
-                        nt += 1
-                    if key > best[b, cell]:
-                        best[b, cell] = key
+                    st_ = slot_stamp[g, b, i, e]
+                    if st_ > stamp[b, j, cell]:
+                        if best[b, cell] < 0:
+                            best[b, cell] = maps[b, j, cell]  # the value before
+                            touched[b, nt] = cell
+                            nt += 1
+                        maps[b, j, cell] = slot_val[g, b, i, e]
+                        stamp[b, j, cell] = st_
                 if send > mate_time[b, j, i]:
                     mate_pos[b, j, i, 0] = slot_pos[g, b, i, 0]
                     mate_pos[b, j, i, 1] = slot_pos[g, b, i, 1]
@@ -192,20 +196,14 @@ def _channel_kernel(
             nq = 0
             for k in range(nt):
                 cell = touched[b, k]
-                key = best[b, cell]
+                if maps[b, j, cell] != best[b, cell] and rank[b, j, cell] < 0:
+                    rank[b, j, cell] = 3 * tb + 2
+                    fresh[b, nq] = cell
+                    nq += 1
                 best[b, cell] = -1
-                st_ = key >> 2
-                v = key & 3
-                if st_ > stamp[b, j, cell]:
-                    if v != maps[b, j, cell]:
-                        maps[b, j, cell] = v
-                        if rank[b, j, cell] < 0:
-                            rank[b, j, cell] = 3 * tb + 2
-                            fresh[b, nq] = cell
-                            nq += 1
-                    stamp[b, j, cell] = st_
             if nq > 0:
-                order = np.sort(fresh[b, :nq])
+                order = fresh[b, :nq]
+                order.sort()  # in place: no allocation inside the parallel loop
                 for k in range(nq):
                     _push(queue, qhead, qlen, b, j, order[k], HW)
 
