@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import time
+from types import SimpleNamespace
 
 import pytest
 
@@ -29,10 +29,15 @@ def test_bench_allocation__refuses_an_allocator_without_frontier_rounds():
         bench_allocation(12, 2, 0, 1, "nearest", 1, 1, "cpu")
 
 
-def test_stopwatch__counts_timed_calls_once_and_only_while_active():
+def test_stopwatch__counts_timed_calls_once_and_only_while_active(monkeypatch):
+    import vorl_trl.timing
+
+    clock = [0.0]  # a fake perf_counter: the test reads no real time (none under load)
+    monkeypatch.setattr(vorl_trl.timing, "time", SimpleNamespace(perf_counter=lambda: clock[0]))
+
     @timed("nap")
     def nap(seconds: float, inner: bool = False) -> None:
-        time.sleep(seconds)
+        clock[0] += seconds
         if inner:
             nap(seconds)  # nested: inside the outer call's time
 
@@ -40,4 +45,4 @@ def test_stopwatch__counts_timed_calls_once_and_only_while_active():
     with Stopwatch() as watch:
         nap(0.02, inner=True)
     nap(0.05)  # after the stopwatch: not counted
-    assert 0.04 <= watch.seconds["nap"] < 0.045 + 0.04 and set(watch.seconds) == {"nap"}
+    assert watch.seconds["nap"] == pytest.approx(0.04) and set(watch.seconds) == {"nap"}
