@@ -23,7 +23,7 @@ import torch
 
 from vorl_trl.env.comm import CommChannel, CommConfig
 from vorl_trl.env.goals import GoalProvider
-from vorl_trl.planning.executor import ExecOutput, Executor
+from vorl_trl.execution.base import ExecOutput, Executor
 
 
 class RobotMapView:
@@ -55,7 +55,6 @@ class CommGoalProvider(GoalProvider):
     def __init__(self, inner: GoalProvider, channel: CommChannel):
         super().__init__(inner.reassign_every)
         self.inner, self.channel = inner, channel
-        self.name = getattr(inner, "name", type(inner).__name__)
 
     def update(
         self, world, fidelity: torch.Tensor | None = None, mask: torch.Tensor | None = None

@@ -16,7 +16,7 @@ from typing import Any
 import vorl_trl.allocation  # noqa: F401 - registers the frontier allocators
 import vorl_trl.execution  # noqa: F401 - registers the executors of the execution layer
 from vorl_trl.env.goals import ALLOCATORS, GoalProvider
-from vorl_trl.planning.executor import EXECUTORS, Executor
+from vorl_trl.execution.base import EXECUTORS, Executor
 
 
 def build_executor(option: Any, context: dict[str, Any]) -> Executor:

@@ -5,7 +5,7 @@ nothing here imports Hydra: the CLI turns its DictConfig into an `EvalConfig` wi
 `OmegaConf.to_object` and the evaluation code only ever sees these objects.
 
 An option of the `executor` or `allocator` group is a config dataclass registered in
-`EXECUTORS` (`vorl_trl.planning.executor`) or `ALLOCATORS` (`vorl_trl.env.goals`): its `name` is
+`EXECUTORS` (`vorl_trl.execution.base`) or `ALLOCATORS` (`vorl_trl.env.goals`): its `name` is
 the registry key and its `associated_class()` the class built from it (`vorl_trl.registry`).
 """
 
@@ -26,8 +26,8 @@ from vorl_trl.env.config import (
 )
 from vorl_trl.env.goals import NearestAllocatorConfig
 from vorl_trl.errors import ConfigError
+from vorl_trl.execution.base import EXECUTORS, RandomExecutorConfig
 from vorl_trl.execution.gate import GATES, GateConfig, check_gate_config, gate_presets
-from vorl_trl.planning.executor import EXECUTORS, RandomExecutorConfig
 from vorl_trl.seeds import EVAL_SEED
 
 # Ranges of the executor / allocator options' numeric fields, by field name (every float field

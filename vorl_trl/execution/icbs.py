@@ -28,9 +28,9 @@ import torch
 from vorl_trl.env.dynamics import FREE, OCCUPIED
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
+from vorl_trl.execution.base import EXECUTORS, PLANNER, REACTIVE, ExecOutput, Executor
 from vorl_trl.execution.icbs_kernels import SOLVED, solve_worlds
-from vorl_trl.planning.astar import plan_step, yield_to_lower
-from vorl_trl.planning.executor import EXECUTORS, PLANNER, REACTIVE, ExecOutput, Executor
+from vorl_trl.planning.planner import plan_step, yield_to_lower
 
 SEARCH = REACTIVE  # branch code of a move taken from the executor's own search (not the planner)
 

@@ -17,7 +17,7 @@ import torch
 
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import StepInfo, World
-from vorl_trl.planning.executor import ExecOutput, Executor
+from vorl_trl.execution.base import ExecOutput, Executor
 
 
 @dataclass
