@@ -36,12 +36,12 @@ from dataclasses import dataclass
 
 import torch
 
+from vorl_trl.env.comm_kernels import LOSS_PURPOSE, channel_step, planes_kernel
 from vorl_trl.env.config import ConfigError, check_range
 from vorl_trl.env.dynamics import FREE, OCCUPIED, UNKNOWN, frontiers, window_cells
 from vorl_trl.env.rng import keyed_uniform
 
 COMM_NAMES = ("ideal", "limited")
-LOSS_PURPOSE = 0x434F4D4D  # "COMM": the loss draws' last key word
 # stamps and outbox ranks are int16: 3 T_max + 2 must fit
 MAX_STEPS = 10_000
 
@@ -194,8 +194,6 @@ class CommChannel:
         st, cfg = self.state, self.cfg
         keys = (self.seed, world.world_id, world.episode, world.t)
         if self.backend == "numba":
-            from vorl_trl.env.comm_kernels import channel_step
-
             channel_step(st, world, stepped, cfg, self.radius, keys, self._scratch)
         else:
             channel_step_torch(st, world, stepped, cfg, self.radius, keys)
@@ -228,8 +226,6 @@ class CommChannel:
         st = self.state
         shape = (self.B, self.N, self.H, self.W)
         if self.backend == "numba":
-            from vorl_trl.env.comm_kernels import planes_kernel
-
             free, now, front = (torch.empty(shape, dtype=torch.bool) for _ in range(3))
             planes_kernel(st.maps.view(shape).numpy(), st.stamp.view(shape).numpy(),
                           world.static.numpy(), world.t.numpy(), self.passable, free.numpy(),

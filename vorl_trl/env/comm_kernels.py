@@ -16,6 +16,8 @@ import torch
 
 from vorl_trl.env.kernels import _dispatch, _fmix32, _mix, parallel_worthwhile
 
+LOSS_PURPOSE = 0x434F4D4D  # "COMM": the loss draws' last key word (the tensor backend's too)
+
 
 def _by_worlds(args) -> bool:
     """The comm kernels go parallel by the worlds alone (args[0]: maps [B, N, HW] or [B, N, H, W])."""
@@ -213,8 +215,6 @@ channel_kernel = _dispatch(_channel_kernel, _by_worlds)
 
 def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scratch: dict) -> None:
     """Run `_channel_kernel` on the state tensors (CPU) in place."""
-    from vorl_trl.env.comm import LOSS_PURPOSE
-
     B, N, HW = st.maps.shape
     if not scratch or scratch["best"].shape != (B, HW):
         scratch.update(
