@@ -8,6 +8,7 @@ import torch
 from tests.hand_worlds import hand_world
 from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.goals import NearestFrontierGoals
+from vorl_trl.execution.base import EXECUTORS
 from vorl_trl.execution.dhc import (
     DhcExecutor,
     DhcNet,
@@ -18,7 +19,6 @@ from vorl_trl.execution.dhc import (
     goal_fields,
     heuristic_channels,
 )
-from vorl_trl.planning.executor import EXECUTORS
 
 TINY = dict(cnn_channels=8, res_blocks=1, hidden=16, comm_dim=8)
 
@@ -128,14 +128,14 @@ def test_dhc_executor__masked_actions_never_chosen(cls):
 
 def test_dhc_executor__registered_and_missing_checkpoint_is_one_line(tmp_path):
     assert EXECUTORS.cls("dhc") is DhcExecutor and EXECUTORS.cls("pico") is PicoExecutor
-    from vorl_trl.env.config import ConfigError
+    from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="no checkpoint"):
         DhcExecutor(checkpoint=tmp_path / "none.pt")
 
 
 def test_dhc_net__config_rejects_invalid():
-    from vorl_trl.env.config import ConfigError
+    from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="net.hidden"):
         DhcNetConfig(hidden=0).validate()

@@ -115,7 +115,7 @@ def test_pico_labels__progress_in_the_planners_joint_move_is_priority():
 
     class Planner:  # robot 0 moves right (closer), robot 1 waits, robot 2 stays on its goal
         def act(self, w):
-            from vorl_trl.planning.executor import ExecOutput
+            from vorl_trl.execution.base import ExecOutput
 
             return ExecOutput(torch.tensor([[4, 0, 0]]), torch.zeros(1, 3, dtype=torch.int8))
 
@@ -221,7 +221,7 @@ def test_train_dhc_cli__bad_input_fails_with_one_line(tmp_path):
 
 
 def test_dqn_config__validates():
-    from vorl_trl.env.config import ConfigError
+    from vorl_trl.errors import ConfigError
 
     with pytest.raises(ConfigError, match="dqn.n_step"):
         replace(_cfg(), dqn=DqnConfig(n_step=0)).validate()

@@ -16,7 +16,7 @@ import torch
 
 from vorl_trl.env.kernels import _dispatch, _fmix32, _mix, parallel_worthwhile
 
-LOSS_PURPOSE = 0x434F4D4D  # "COMM": the loss draws' last key word (the tensor backend's too)
+LOSS_PURPOSE = 0x434F4D4D  # "COMM": the loss draws' last key word (comm.py's torch path too)
 
 
 def _by_worlds(args) -> bool:

@@ -30,9 +30,9 @@ from torch import nn
 from vorl_trl.env.dynamics import UNKNOWN
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
+from vorl_trl.execution.base import EXECUTORS, REACTIVE, ExecOutput, Executor
 from vorl_trl.integrity import load_verified
-from vorl_trl.planning.distance import UNREACHABLE, distance_fields
-from vorl_trl.planning.executor import EXECUTORS, REACTIVE, ExecOutput, Executor
+from vorl_trl.planning.bfs import UNREACHABLE, distance_fields
 
 DHC_CHANNELS = ("obstacle", "robots", "h_up", "h_down", "h_left", "h_right")
 ASSETS = Path(__file__).resolve().parent.parent / "assets"
@@ -286,11 +286,11 @@ class DhcExecutor(Executor):
     """Every robot takes the masked argmax of its Q-values; branch = REACTIVE. The GRU state
     persists over the episode (zeroed at reset)."""
 
-    name = "dhc"
+    algo = "dhc"  # the shipped checkpoint's name
 
     def __init__(self, checkpoint: str | Path | None = None, device="cpu", net: DhcNet | None = None):
         self.device = torch.device(device)
-        self.net = net if net is not None else load_dhc_net(checkpoint, self.name, self.device)
+        self.net = net if net is not None else load_dhc_net(checkpoint, self.algo, self.device)
         self.net.eval()
         self.h: torch.Tensor | None = None  # [B, N, hidden]
         self.last_mask: torch.Tensor | None = None  # [B, N, N] comm mask of the last step
@@ -314,7 +314,7 @@ class DhcExecutor(Executor):
 class PicoExecutor(DhcExecutor):
     """PICO: DHC with the learned priority topology (the checkpoint's net has the head)."""
 
-    name = "pico"
+    algo = "pico"
 
 
 def net_config_dict(net: DhcNet) -> dict:
