@@ -29,7 +29,7 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
 from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 
-from vorl_trl.env.config import ConfigError
+from vorl_trl.errors import ConfigError
 from vorl_trl.execution.dhc import DhcNet, masked_argmax
 from vorl_trl.integrity import CorruptFile, load_verified, save_atomic
 from vorl_trl.training.dqn_config import DqnTrainConfig
@@ -316,8 +316,9 @@ def _stop_types():
 
 
 def _allocator(cfg: DqnTrainConfig):
-    """The `allocator` option's config dataclass with its defaults (ConfigError: not registered)."""
-    from vorl_trl.allocation import ALLOCATORS
+    """The `allocator` option named by `cfg.allocator`, at its defaults (ConfigError if unknown)."""
+    import vorl_trl.allocation  # noqa: F401 - registers the frontier allocators
+    from vorl_trl.env.goals import ALLOCATORS
 
     return ALLOCATORS.config(cfg.allocator)()
 
