@@ -49,3 +49,28 @@ def test_threads__the_trainer_puts_the_kernels_on_torchs_omp_team():
                          timeout=300)  # fmt: skip
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["2", "omp"]
+
+
+EVAL_PROBE = """
+import sys, torch
+from vorl_trl.cli import evaluate
+sys.argv = ["vorl-eval", "--version"]
+try:
+    evaluate.main()
+except SystemExit:
+    pass
+print(torch.get_num_threads())
+"""
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs 2 cores to tell 1 thread from the default")
+def test_evaluation_commands__run_one_torch_thread_unless_the_environment_says():
+    def threads(extra: dict) -> str:
+        env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"} | extra
+        out = subprocess.run([sys.executable, "-c", EVAL_PROBE], env=env, capture_output=True,
+                             text=True, timeout=300)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        return out.stdout.split()[-1]
+
+    assert threads({}) == "1"
+    assert threads({"OMP_NUM_THREADS": "2"}) == "2"

@@ -40,6 +40,7 @@ from vorl_trl.cli.config import (
     precheck,
     register_configs,
 )
+from vorl_trl.env.threads import evaluation_threads
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.config import EvalConfig, ExperimentConfig
 from vorl_trl.evaluation.experiment import (
@@ -250,6 +251,7 @@ def claim_dir(argv: list[str]) -> list[str]:
 
 
 def main() -> None:
+    evaluation_threads()  # before the first torch op
     argv = sys.argv[1:]
     handle_version(PROG, argv)
     _checked.clear()

@@ -28,6 +28,7 @@ from vorl_trl.cli.config import (
     precheck,
     register_configs,
 )
+from vorl_trl.env.threads import evaluation_threads
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import build_allocator
 from vorl_trl.execution.base import RandomExecutor
@@ -82,6 +83,7 @@ def _typed(cfg: DictConfig) -> PretrainGateConfig:
 
 
 def main() -> None:
+    evaluation_threads()  # before the first torch op
     argv = sys.argv[1:]
     handle_version(PROG, argv)
     message = precheck(

@@ -26,6 +26,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from vorl_trl.cli.config import CONF_PATH, handle_version, register_configs
 from vorl_trl.env.config import EnvConfig
+from vorl_trl.env.threads import evaluation_threads
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import build_allocator
@@ -139,8 +140,10 @@ def _run(cfg: DictConfig) -> None:
 
 
 def main() -> None:
+    evaluation_threads()  # before the first torch op
     handle_version(PROG, sys.argv[1:])
     _run()
+
 
 
 if __name__ == "__main__":

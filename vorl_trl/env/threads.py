@@ -68,3 +68,18 @@ def use_threads(
     numba.set_num_threads(_configured)
     torch.set_num_threads(max(1, n if torch_threads is None else int(torch_threads)))
     return _configured
+
+
+def evaluation_threads() -> None:
+    """One torch intra-op thread, for the commands that evaluate (`vorl-eval`, `vorl-probe`,
+    `vorl-pretrain-gate`; called before their first torch op) unless OMP_NUM_THREADS is set:
+    their torch work is small per call (the policy on a few hundred windows, the gate), the
+    numba kernels run the worlds in parallel, and a second spinning OpenMP team made two
+    evaluations sharing 2 cores 13x slower (hybrid + coupled, 100 runs at 40x40/4/32: 4.9 s
+    alone with torch's default, 63 s each with two at once; one torch thread: 5.1 s alone, 5.3 s
+    each with two at once)."""
+    import torch
+
+    if "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(1)
+
