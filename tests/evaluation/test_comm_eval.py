@@ -22,7 +22,7 @@ from vorl_trl.evaluation.record import check_record, read_episode
 from vorl_trl.evaluation.rollout import rollout
 from vorl_trl.evaluation.runner import prepare, run_setting
 from vorl_trl.execution.astar import AstarExecutorConfig
-from vorl_trl.execution.gate import GateConfig
+from vorl_trl.execution.gate import GateConfig, WarmStaticGate
 from vorl_trl.execution.hybrid import HybridExecutorConfig
 from vorl_trl.planning.bfs import goal_distances
 
@@ -44,8 +44,11 @@ METHODS = {
 
 def config(method: str, comm: CommConfig | None = None, **over) -> EvalConfig:
     ex, al = METHODS[method]
+    # the gate that gate=auto resolved to when the digests were taken (the paper's features, no
+    # prior); gate=auto is the whole warm_static preset since
+    gate = WarmStaticGate(features="paper", prior=0.0) if ex is HybridExecutorConfig else GateConfig(name="auto")
     cfg = EvalConfig(runs=3, seed=10_000, record=3, progress=False, env=EnvConfig(**TINY),
-                     executor=ex(), allocator=al(), gate=GateConfig(name="auto"), **over)  # fmt: skip
+                     executor=ex(), allocator=al(), gate=gate, **over)  # fmt: skip
     if comm is not None:
         cfg.comm = comm
     return cfg.validate()

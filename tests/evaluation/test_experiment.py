@@ -214,3 +214,22 @@ def test_run_experiment__killed_half_way_leaves_no_results_csv(tmp_path, monkeyp
         experiment.run_experiment(exp, experiment.expand(exp), cfgs, tmp_path)
     assert not (tmp_path / "results.csv").exists()
     assert len(list(csv.DictReader(open(tmp_path / "results.partial.csv")))) == 1
+
+
+def test_eval_config__gate_auto_is_the_whole_warm_static_preset_for_the_hybrid():
+    from dataclasses import asdict
+
+    from vorl_trl.execution.gate import GateConfig, WarmStaticGate
+    from vorl_trl.execution.hybrid import HybridExecutorConfig
+
+    def resolved(gate: GateConfig) -> GateConfig:
+        cfg = EvalConfig(executor=HybridExecutorConfig(), gate=gate)
+        cfg.validate()
+        return cfg.gate
+
+    auto = resolved(GateConfig(name="auto"))
+    assert asdict(auto) == asdict(WarmStaticGate())  # features, prior, init, online: all of it
+    assert auto.features == "vorl" and auto.prior == 1.5
+    # a field given with gate=auto stays the user's
+    mine = resolved(GateConfig(name="auto", tau_high=0.8, prior=0.5))
+    assert mine.tau_high == 0.8 and mine.prior == 0.5 and mine.features == "vorl"

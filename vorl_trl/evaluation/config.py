@@ -11,7 +11,7 @@ the registry key and its `associated_class()` the class built from it (`vorl_trl
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import vorl_trl.allocation  # noqa: F401 - registers the allocators that `executor`/`allocator` name
@@ -219,7 +219,12 @@ class EvalConfig:
             )
         elif name not in gate_presets():
             raise ConfigError(f"unknown gate {name!r}: use {', '.join(gate_presets())} or none")
-        elif self.gate.name == "auto":  # the preset's init and online flags (its other fields not)
-            preset = GATES.config(name)()
-            self.gate.init, self.gate.online = preset.init, preset.online
+        elif self.gate.name == "auto":
+            # every field the preset sets (init, online, features, prior), except the ones the
+            # command line gave (those differ from the base default)
+            preset, base = GATES.config(name)(), GateConfig()
+            for f in fields(GateConfig):
+                mine, theirs = getattr(self.gate, f.name), getattr(preset, f.name)
+                if f.name != "name" and mine == getattr(base, f.name) and theirs != mine:
+                    setattr(self.gate, f.name, theirs)
         self.gate.name = name
