@@ -259,54 +259,18 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     minibatch = min(p.minibatch_size, cfg.collector.frames_per_batch)
 
     net = EpomPolicy(cfg.policy).to(cfg.device)
-    actor, critic, value_head = make_actor_critic(net)
-    # The loss's critic is the value head alone: it reads the hidden features that the actor
-    # wrote into the minibatch when the loss evaluated the policy (one trunk pass, not two).
-    loss_module = ClipPPOLoss(
-        actor, value_head, clip_epsilon=p.clip_epsilon, entropy_coeff=p.entropy_coef,
-        critic_coeff=p.critic_coef, loss_critic_type=p.loss_critic_type,
-        normalize_advantage=p.normalize_advantage,
-    )  # fmt: skip
-    loss_module.set_keys(**AGENT_KEYS)
-    # No value network inside GAE: V(s_t) comes with the data (the actor's value head) and the
-    # loop computes V(s_t+1) once, so the trunk runs once per frame here.
-    gae = GAE(gamma=p.gamma, lmbda=p.gae_lambda, value_network=None, average_gae=False)
-    gae.set_keys(**{k: AGENT_KEYS[k] for k in ("advantage", "value_target", "value", "reward",
-                                                "done", "terminated")})  # fmt: skip
-    # fused: one kernel for all parameters (the per-tensor loop was ~7 % of an update)
-    optim = torch.optim.Adam(loss_module.parameters(), lr=p.lr, fused=True)
+    actor, critic, loss_module, gae, optim = _learner(net, p)
 
-    frames, iteration, history = 0, 0, []
-    if cfg.init_weights:
-        load_weights(net, cfg.init_weights)
-    if cfg.resume:
-        ckpt = load_checkpoint(resume_checkpoint(cfg.resume))
-        ckpt = grow_input_channels(ckpt, net, optim.param_groups[0]["params"])
-        net.load_state_dict(ckpt["policy"])
-        optim.load_state_dict(ckpt["optimizer"])
-        frames, iteration = int(ckpt["frames"]), int(ckpt["iteration"])
-        old = run_dir / "metrics.json"
-        if old.is_file():
-            history = [
-                h for h in json.loads(old.read_text()).get("history", []) if h["frames"] <= frames
-            ]
-    for group in optim.param_groups:
-        group["lr"] = p.lr
+    frames, iteration, history = _restore(cfg, net, optim, run_dir)
+    _set_lr(optim, p.lr)
     if frames >= cfg.collector.total_frames:
         return {"frames": frames, "iteration": iteration, "note": "nothing to do"}
 
-    # a resumed run drops the points the interrupted one logged after its checkpoint
     writer = _writer(run_dir, purge_step=frames + 1 if frames else None) if cfg.logger.tensorboard else None
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     saved = ckpt_path.is_file()
-    bar = tqdm(
-        total=cfg.collector.total_frames,
-        initial=frames,
-        unit="frame",
-        unit_scale=True,
-        disable=not cfg.logger.show_progress_bar(sys.stderr),
-        dynamic_ncols=True,
-    )
+    bar = tqdm(total=cfg.collector.total_frames, initial=frames, unit="frame", unit_scale=True,
+               disable=not cfg.logger.show_progress_bar(sys.stderr), dynamic_ncols=True)  # fmt: skip
     start_frames, wall0 = frames, time.perf_counter()
     next_eval = _next_multiple(frames, cfg.eval.every_frames)
     next_ckpt = _next_multiple(frames, cfg.checkpoint_every())
@@ -329,9 +293,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         frames += batch_frames
         iteration += 1
         if p.anneal_lr:
-            frac = 1.0 - (iteration - 1) / max(total_iters + iteration - 1, 1)
-            for group in optim.param_groups:
-                group["lr"] = p.lr * frac
+            _set_lr(optim, p.lr * (1.0 - (iteration - 1) / max(total_iters + iteration - 1, 1)))
 
         # ---- GAE on robot-level flags (the env gives ("agents", "done"/"terminated"))
         data = data.copy()  # new keys go to this copy, not into the collector's buffer
@@ -344,52 +306,18 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
 
         # ---- minibatch epochs (no host sync per minibatch: a non-finite loss or gradient
         # skips its step on the device, fused Adam's found_inf, and stops the run below)
-        stats: dict[str, list[torch.Tensor]] = {}
-        bad_loss = torch.zeros((), dtype=torch.bool, device=flat.device)
-        bad_grad = torch.zeros((), dtype=torch.bool, device=flat.device)
-        for _ in range(p.epochs):
-            for idx in torch.randperm(batch_frames, device=flat.device).split(minibatch):
-                out = loss_module(flat[idx])
-                loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
-                optim.zero_grad(set_to_none=True)
-                loss.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(
-                    loss_module.parameters(), p.max_grad_norm
-                )
-                nonfinite = ~(torch.isfinite(loss) & torch.isfinite(grad_norm))
-                bad_loss |= ~torch.isfinite(loss)
-                bad_grad |= nonfinite
-                optim.found_inf = nonfinite.float()
-                optim.step()
-                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
-                            "kl_approx", "clip_fraction", "explained_variance"):  # fmt: skip
-                    stats.setdefault(key, []).append(out[key].detach())
-                stats.setdefault("grad_norm", []).append(grad_norm.detach())
+        stats, bad_loss, bad_grad = _update(loss_module, optim, flat, p, minibatch)
         if bool(bad_grad):  # one host sync per iteration
             signals.restore()
             batches.close()
             if writer is not None:
                 writer.close()
-            what = "loss" if bool(bad_loss) else "gradient"
-            kept = f"the last good checkpoint {ckpt_path} is kept" if saved else "no checkpoint was written yet"
-            raise TrainingDiverged(
-                f"non-finite {what} at iteration {iteration} (frames {frames}): training "
-                f"stopped, this iteration not saved; {kept}"
-            )
+            raise _diverged(bool(bad_loss), iteration, frames, ckpt_path if saved else None)
         t_update = time.perf_counter() - t_update0
 
         # ---- log
-        row = {"frames": frames, "iteration": iteration}
-        row.update({f"train/{k}": torch.stack(v).float().mean().item() for k, v in stats.items()})
-        row["train/approx_kl"] = row.pop("train/kl_approx")
-        row.update(_rollout_stats(data))
-        row.update(row_values)
-        row["train/lr"] = optim.param_groups[0]["lr"]
-        row["time/collect_s"], row["time/update_s"] = t_collect, t_update
-        row["time/frames_per_s"] = batch_frames / (t_collect + t_update)
-        row["time/collect_frames_per_s"] = batch_frames / max(t_collect, 1e-9)
-        row["time/update_frames_per_s"] = batch_frames / max(t_update, 1e-9)
-        row["time/wall_s"] = time.perf_counter() - wall0
+        row = _train_row(frames, iteration, stats, data, row_values, optim, wall0,
+                         batch_frames, t_collect, t_update)  # fmt: skip
         done = frames >= cfg.collector.total_frames
         if done or (cfg.eval.every_frames and frames >= next_eval):
             t_eval0 = time.perf_counter()
@@ -397,17 +325,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
             row["time/eval_s"] = time.perf_counter() - t_eval0
             next_eval = _next_multiple(frames, cfg.eval.every_frames)
         history.append(row)
-        log.info(
-            "iteration %d: frames=%d reward=%.4f goals=%.3f approx_kl=%.4f %.0f frames/s%s",
-            iteration, frames, row["train/reward"], row["train/goal_reach_rate"],
-            row["train/approx_kl"], row["time/frames_per_s"],
-            f" eval_sr={row['eval/success_rate']:.3f}" if "eval/success_rate" in row else "",
-        )  # fmt: skip
-        if writer is not None:
-            for key, value in row.items():
-                if "/" in key:
-                    writer.add_scalar(key, value, frames)
-            writer.flush()  # on disk each iteration: a killed run loses no logged point
+        _log_row(row, writer)
         _write_metrics(run_dir, cfg, history, frames, start_frames, wall0)
         if done or frames >= next_ckpt:
             save_checkpoint(ckpt_path, net, optim, frames, iteration, cfg)
@@ -429,10 +347,127 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         writer.close()
     save_checkpoint(ckpt_path, net, optim, frames, iteration, cfg)
     summary = _write_metrics(run_dir, cfg, history, frames, start_frames, wall0)
-    if signals.received is not None:
-        summary = {**summary, "interrupted": signal.Signals(signals.received).name,
-                   "signal": int(signals.received)}  # fmt: skip
-    return summary
+    return summary if signals.received is None else _interrupted(summary, signals.received)
+
+
+def _learner(net: EpomPolicy, p) -> tuple:
+    """(actor, critic, loss_module, gae, optim) of PPO on `net` with the PPO settings `p`."""
+    actor, critic, value_head = make_actor_critic(net)
+    # The loss's critic is the value head alone: it reads the hidden features that the actor
+    # wrote into the minibatch when the loss evaluated the policy (one trunk pass, not two).
+    loss_module = ClipPPOLoss(
+        actor, value_head, clip_epsilon=p.clip_epsilon, entropy_coeff=p.entropy_coef,
+        critic_coeff=p.critic_coef, loss_critic_type=p.loss_critic_type,
+        normalize_advantage=p.normalize_advantage,
+    )  # fmt: skip
+    loss_module.set_keys(**AGENT_KEYS)
+    # No value network inside GAE: V(s_t) comes with the data (the actor's value head) and the
+    # loop computes V(s_t+1) once, so the trunk runs once per frame here.
+    gae = GAE(gamma=p.gamma, lmbda=p.gae_lambda, value_network=None, average_gae=False)
+    gae.set_keys(**{k: AGENT_KEYS[k] for k in ("advantage", "value_target", "value", "reward",
+                                                "done", "terminated")})  # fmt: skip
+    # fused: one kernel for all parameters (the per-tensor loop was ~7 % of an update)
+    optim = torch.optim.Adam(loss_module.parameters(), lr=p.lr, fused=True)
+    return actor, critic, loss_module, gae, optim
+
+
+def _restore(cfg: TrainConfig, net: EpomPolicy, optim, run_dir: Path) -> tuple[int, int, list]:
+    """(frames, iteration, history) to start from: `cfg.init_weights` / `cfg.resume` loaded into
+    `net` and `optim` (a resumed run keeps the history points up to its checkpoint)."""
+    frames, iteration, history = 0, 0, []
+    if cfg.init_weights:
+        load_weights(net, cfg.init_weights)
+    if cfg.resume:
+        ckpt = load_checkpoint(resume_checkpoint(cfg.resume))
+        ckpt = grow_input_channels(ckpt, net, optim.param_groups[0]["params"])
+        net.load_state_dict(ckpt["policy"])
+        optim.load_state_dict(ckpt["optimizer"])
+        frames, iteration = int(ckpt["frames"]), int(ckpt["iteration"])
+        old = run_dir / "metrics.json"
+        if old.is_file():
+            history = [
+                h for h in json.loads(old.read_text()).get("history", []) if h["frames"] <= frames
+            ]
+    return frames, iteration, history
+
+
+def _update(loss_module, optim, flat: TensorDict, p, minibatch: int) -> tuple[dict, torch.Tensor, torch.Tensor]:
+    """`p.epochs` epochs of minibatch steps on `flat`; (stats, bad_loss, bad_grad). No host sync
+    per minibatch: a non-finite loss or gradient skips its step on the device (fused Adam's
+    found_inf) and the caller stops the run."""
+    batch_frames = flat.batch_size[0]
+    stats: dict[str, list[torch.Tensor]] = {}
+    bad_loss = torch.zeros((), dtype=torch.bool, device=flat.device)
+    bad_grad = torch.zeros((), dtype=torch.bool, device=flat.device)
+    for _ in range(p.epochs):
+        for idx in torch.randperm(batch_frames, device=flat.device).split(minibatch):
+            out = loss_module(flat[idx])
+            loss = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(
+                loss_module.parameters(), p.max_grad_norm
+            )
+            nonfinite = ~(torch.isfinite(loss) & torch.isfinite(grad_norm))
+            bad_loss |= ~torch.isfinite(loss)
+            bad_grad |= nonfinite
+            optim.found_inf = nonfinite.float()
+            optim.step()
+            for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
+                        "kl_approx", "clip_fraction", "explained_variance"):  # fmt: skip
+                stats.setdefault(key, []).append(out[key].detach())
+            stats.setdefault("grad_norm", []).append(grad_norm.detach())
+    return stats, bad_loss, bad_grad
+
+
+def _train_row(frames, iteration, stats, data, row_values, optim, wall0, batch_frames,
+               t_collect, t_update) -> dict:  # fmt: skip
+    """The iteration's logged row: losses, rollout and value statistics, learning rate, times."""
+    row = {"frames": frames, "iteration": iteration}
+    row.update({f"train/{k}": torch.stack(v).float().mean().item() for k, v in stats.items()})
+    row["train/approx_kl"] = row.pop("train/kl_approx")
+    row.update(_rollout_stats(data))
+    row.update(row_values)
+    row["train/lr"] = optim.param_groups[0]["lr"]
+    row["time/collect_s"], row["time/update_s"] = t_collect, t_update
+    row["time/frames_per_s"] = batch_frames / (t_collect + t_update)
+    row["time/collect_frames_per_s"] = batch_frames / max(t_collect, 1e-9)
+    row["time/update_frames_per_s"] = batch_frames / max(t_update, 1e-9)
+    row["time/wall_s"] = time.perf_counter() - wall0
+    return row
+
+
+def _log_row(row: dict, writer) -> None:
+    """One log line of the iteration's row, and its scalars to TensorBoard (flushed)."""
+    log.info(
+        "iteration %d: frames=%d reward=%.4f goals=%.3f approx_kl=%.4f %.0f frames/s%s",
+        row["iteration"], row["frames"], row["train/reward"], row["train/goal_reach_rate"],
+        row["train/approx_kl"], row["time/frames_per_s"],
+        f" eval_sr={row['eval/success_rate']:.3f}" if "eval/success_rate" in row else "",
+    )  # fmt: skip
+    if writer is not None:
+        for key, value in row.items():
+            if "/" in key:
+                writer.add_scalar(key, value, row["frames"])
+        writer.flush()  # on disk each iteration: a killed run loses no logged point
+
+
+def _diverged(in_loss: bool, iteration: int, frames: int, kept: Path | None) -> TrainingDiverged:
+    """The error of a non-finite loss (in_loss) or gradient; `kept`: the last good checkpoint."""
+    what = "loss" if in_loss else "gradient"
+    note = f"the last good checkpoint {kept} is kept" if kept else "no checkpoint was written yet"
+    return TrainingDiverged(f"non-finite {what} at iteration {iteration} (frames {frames}): "
+                            f"training stopped, this iteration not saved; {note}")  # fmt: skip
+
+
+def _interrupted(summary: dict, received: int) -> dict:
+    """The summary of a run a signal stopped."""
+    return {**summary, "interrupted": signal.Signals(received).name, "signal": int(received)}
+
+
+def _set_lr(optim, lr: float) -> None:
+    for group in optim.param_groups:
+        group["lr"] = lr
 
 
 # ---------------------------------------------------------------------- helpers
@@ -529,6 +564,8 @@ def _next_multiple(frames: int, every: int) -> int:
 
 
 def _writer(run_dir: Path, purge_step: int | None = None):
+    """TensorBoard writer of run_dir/tb; purge_step (a resumed run: the step after its
+    checkpoint's) drops the points the interrupted run logged after that checkpoint."""
     from torch.utils.tensorboard import SummaryWriter
 
     return SummaryWriter(log_dir=str(run_dir / "tb"), purge_step=purge_step)
