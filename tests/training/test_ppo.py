@@ -296,3 +296,15 @@ def test_init_weights__start_from_a_checkpoint_with_fresh_counters(first_run, tm
     assert summary["frames"] == 128
     with pytest.raises(ConfigError, match="init_weights"):
         train(tiny_config(init_weights=str(tmp_path / "missing.pt")), tmp_path / "b")
+
+
+def test_init_weights__the_shipped_asset_loads(tmp_path):
+    """The asset holds weights and config but no optimizer: init_weights must take it."""
+    from vorl_trl.execution.policy import default_checkpoint
+    from vorl_trl.training.ppo import load_weights
+
+    shipped = load_policy()
+    net = EpomPolicy(shipped.cfg)
+    load_weights(net, default_checkpoint())
+    for (name, a), b in zip(shipped.state_dict().items(), net.state_dict().values()):
+        assert torch.equal(a, b), name

@@ -84,10 +84,15 @@ def save_checkpoint(
     )
 
 
-def load_checkpoint(path: str | Path) -> dict:
-    """A training checkpoint, its digest verified (CorruptFile, FileNotFoundError, ...)."""
+CHECKPOINT_KEYS = ("policy", "optimizer", "frames", "iteration", "policy_config")
+WEIGHTS_KEYS = ("policy", "policy_config")  # what the shipped asset (no optimizer) holds too
+
+
+def load_checkpoint(path: str | Path, keys: tuple[str, ...] = CHECKPOINT_KEYS) -> dict:
+    """A training checkpoint, its digest verified and `keys` present (CorruptFile,
+    FileNotFoundError, ...)."""
     ckpt = load_verified(path)
-    missing = [k for k in ("policy", "optimizer", "frames", "iteration", "policy_config") if k not in ckpt]
+    missing = [k for k in keys if k not in ckpt]
     if missing:
         raise CorruptFile(f"checkpoint {path} is no vorl-train checkpoint (no {missing[0]!r} entry)")
     return ckpt
@@ -99,7 +104,7 @@ def load_weights(net: EpomPolicy, path: str | Path) -> None:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"init_weights={str(path)!r} is not a file")
-    ckpt = load_checkpoint(path)
+    ckpt = load_checkpoint(path, WEIGHTS_KEYS)
     saved = policy_config_from_dict(ckpt["policy_config"])
     if asdict(saved) != asdict(net.cfg):
         raise ConfigError(f"init_weights={str(path)!r} holds a policy {asdict(saved)}, the run's is {asdict(net.cfg)}")
