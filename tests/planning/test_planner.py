@@ -183,3 +183,57 @@ def test_stale_marks__passable_out_of_view_blocked_in_view():
     w.known[0, 1, 4] = 2
     w.refresh()
     assert not w.stale_marks()[0, 1, 4].item() and not plan_step(w)[1].item()
+
+
+def test_stale_marks__policy_window_reads_them_as_its_policy_was_trained():
+    """A `passable` policy's window shows a stale mark as free (the obstacle channel and the
+    goal-distance channel); a `blocked` one, and a mark in view, stay obstacles."""
+    from vorl_trl.env.observation import local_observation
+
+    rows = ["#########", "........?", "#########"]
+    w = hand_world(rows, [(1, 0)], [(1, 7)], stale_marks="passable")
+    w.known[0, 1, 4] = 2  # seen at (1, 4), out of every robot's view now
+    w.refresh()
+    assert w.known_as("blocked") is w.known
+    assert w.known_as("passable")[0, 1, 4].item() == 1 and w.known[0, 1, 4].item() == 2
+
+    def obstacle_at_mark(marks):  # window of radius 5 around (1, 0): the mark is at offset +4
+        window, _ = local_observation(w.known_as(marks), w.dyn_pos, w.robot_pos, w.goals, 5, w.visited)
+        return window[0, 0, 0, 5, 5 + 4].item(), window[0, 0, 5, 5, 5].item()
+
+    (blocked_obst, blocked_dist), (free_obst, free_dist) = obstacle_at_mark("blocked"), obstacle_at_mark("passable")
+    assert blocked_obst == 1.0 and free_obst == 0.0
+    assert free_dist < blocked_dist  # the corridor to the goal is open only when the mark is free
+    from vorl_trl.execution.policy import EpomPolicy, PolicyConfig
+    from vorl_trl.execution.rl_executor import RlExecutor
+
+    for marks, expected in (("blocked", 1.0), ("passable", 0.0)):  # the executor's window
+        ex = RlExecutor(net=EpomPolicy(PolicyConfig(stale_marks=marks)))
+        assert ex.observation(w)[0][0, 0, 0, 5, 9].item() == expected
+    w2 = hand_world(rows, [(1, 3)], [(1, 7)], stale_marks="passable")
+    w2.known[0, 1, 4] = 2  # next to the robot: in view, what is seen now
+    w2.refresh()
+    assert w2.known_as("passable")[0, 1, 4].item() == 2
+
+
+def test_stale_marks__auto_follows_the_policy_in_training_and_evaluation(tmp_path, monkeypatch):
+    from vorl_trl.errors import ConfigError
+    from vorl_trl.evaluation import config as eval_config
+    from vorl_trl.execution.policy import PolicyConfig, policy_stale_marks
+    from vorl_trl.training.config import TrainConfig
+
+    assert TrainConfig().validate().env.stale_marks == "blocked"  # the shipped policy's reading
+    cfg = TrainConfig(policy=PolicyConfig(stale_marks="passable")).validate()
+    assert cfg.env.stale_marks == "passable"
+    bad = TrainConfig(policy=PolicyConfig(stale_marks="passable"))
+    bad.env.stale_marks = "blocked"
+    with pytest.raises(ConfigError, match="policy.stale_marks"):
+        bad.validate()
+    assert policy_stale_marks() == "blocked"  # the shipped checkpoint predates the field
+    seen = []
+    monkeypatch.setattr(eval_config, "policy_stale_marks", lambda path: seen.append(path) or "passable")
+    from vorl_trl.evaluation.config import EvalConfig
+    from vorl_trl.execution.rl_executor import RlExecutorConfig
+
+    ev = EvalConfig(executor=RlExecutorConfig(checkpoint="x.pt")).validate()
+    assert ev.env.stale_marks == "passable" and seen == ["x.pt"]

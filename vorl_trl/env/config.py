@@ -119,8 +119,8 @@ class EnvConfig:
     # sees now (M_t keeps a cell's last observed value): `blocked` (the SPEC's map as it is),
     # `passable` (the obstacle has most likely moved on; the cell is re-observed on approach) or
     # `auto`: the executor's own reading (`Executor.stale_marks`: passable for the planner and
-    # the hybrid, blocked for the reactive policy, which sees marks as obstacles in its window);
-    # a World left at `auto` reads them as passable.
+    # the hybrid; for the reactive policy, as its window reads them, `PolicyConfig.stale_marks`:
+    # blocked for the shipped one); a World left at `auto` reads them as passable.
     stale_marks: str = "auto"
     # free cells outside the largest 4-connected component: `largest` closes them (said on
     # stderr and in the run's metadata), `error` refuses such a map

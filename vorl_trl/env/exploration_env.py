@@ -105,7 +105,7 @@ class ExplorationEnv(EnvBase):
     def _observe(self, reached: torch.Tensor) -> TensorDict:
         w = self.world
         window, goal_vec = local_observation(
-            w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs, w.visited,
+            w.known_as(self.cfg.stale_marks), w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs, w.visited,
             backend=w.backend, extras=self.cfg.obs_extras,
         )
         mask = w.action_mask()  # [B, N, 5]

@@ -231,6 +231,14 @@ class World:
         marks = (self.known == dyn.OCCUPIED) & ~self.static
         return marks & ~self.in_view()
 
+    def known_as(self, stale_marks: str) -> torch.Tensor:
+        """[B, H, W] int8: `known` with the stale marks read as FREE when `stale_marks` is
+        `passable` (how a reactive policy's window reads them: `PolicyConfig.stale_marks`),
+        `known` itself otherwise."""
+        if stale_marks != "passable":
+            return self.known
+        return self.known.masked_fill(self.stale_marks(), dyn.FREE)
+
     def traversable(self) -> torch.Tensor:
         """[B, H, W] bool: cells planner and allocator may route through: known-free cells, plus
         stale dynamic-obstacle marks when `env.stale_marks` is `passable` (or `auto`)."""

@@ -28,6 +28,7 @@ from vorl_trl.env.goals import NearestAllocatorConfig
 from vorl_trl.errors import ConfigError
 from vorl_trl.execution.base import EXECUTORS, RandomExecutorConfig
 from vorl_trl.execution.gate import GATES, GateConfig, check_gate_config, gate_presets
+from vorl_trl.execution.policy import policy_stale_marks
 from vorl_trl.seeds import EVAL_SEED
 
 # Ranges of the executor / allocator options' numeric fields, by field name (every float field
@@ -203,7 +204,10 @@ class EvalConfig:
         executor, none otherwise; a gate on an executor without one is an invalid combination."""
         cls = EXECUTORS.cls(self.executor.name) if self.executor.name in EXECUTORS else None
         if self.env.stale_marks == "auto" and cls is not None:  # the executor's own reading
-            self.env.stale_marks = getattr(cls, "stale_marks", "passable")
+            reading = getattr(cls, "stale_marks", "passable")
+            if reading == "policy":  # as the executor's reactive policy was trained to read them
+                reading = policy_stale_marks(getattr(self.executor, "checkpoint", None))
+            self.env.stale_marks = reading
         gated = bool(getattr(cls, "gated", False))
         name = self.gate.name
         if name == "auto":

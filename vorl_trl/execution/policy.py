@@ -62,6 +62,10 @@ class PolicyConfig:
     obs_radius: int = 5  # EPOM's 11x11 window (R_s stays 3; README: reactive policy)
     goal_distance: bool = True
     visited: bool = True
+    # how the window reads a stale dynamic-obstacle mark (no robot sees the cell now):
+    # `blocked` as the map holds it (an obstacle), `passable` as free (issue 11; the training
+    # env's and the allocator's `env.stale_marks` follow it)
+    stale_marks: str = "blocked"
 
     @staticmethod
     def associated_class() -> type:
@@ -101,6 +105,8 @@ class PolicyConfig:
     def validate(self) -> PolicyConfig:
         from vorl_trl.errors import ConfigError
 
+        if self.stale_marks not in ("blocked", "passable"):
+            raise ConfigError(f"policy.stale_marks must be blocked or passable, got {self.stale_marks!r}")
         if len(self.strides) != len(self.conv_channels) or any(s < 1 for s in self.strides):
             raise ConfigError(
                 "policy.conv_strides: one positive stride per convolution (or [] for all 1)"
@@ -278,6 +284,14 @@ def policy_config_from_dict(d: dict) -> PolicyConfig:
     did not read that channel)."""
     d = {**_BEFORE_FIELD, **d}
     return PolicyConfig(**{k: v for k, v in d.items() if k in PolicyConfig.__dataclass_fields__})
+
+
+def policy_stale_marks(path: str | Path | None = None) -> str:
+    """How the policy of checkpoint `path` (the shipped one when None) reads stale marks."""
+    from vorl_trl.integrity import load_verified
+
+    ckpt = load_verified(Path(path) if path is not None else default_checkpoint())
+    return policy_config_from_dict(ckpt.get("policy_config", {})).stale_marks
 
 
 def load_policy(path: str | Path | None = None, device: str | torch.device = "cpu") -> EpomPolicy:

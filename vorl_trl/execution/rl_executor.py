@@ -35,7 +35,7 @@ class RlExecutorConfig:
 class RlExecutor(Executor):
     """Every robot takes the argmax of the policy's masked logits; branch = REACTIVE."""
 
-    stale_marks = "blocked"  # its window shows every mark as an obstacle
+    stale_marks = "policy"  # the allocator reads marks as the policy's window does
 
     def __init__(
         self,
@@ -51,7 +51,8 @@ class RlExecutor(Executor):
     def observation(self, world: World) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """window [B, N, 7, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
         window, goal_vec = local_observation(
-            world.known, world.dyn_pos, world.robot_pos, world.goals, self.net.cfg.obs_radius,
+            world.known_as(self.net.cfg.stale_marks), world.dyn_pos, world.robot_pos, world.goals,
+            self.net.cfg.obs_radius,
             world.visited, extras=self.net.cfg.reads_extras,
         )
         return window, goal_vec, world.action_mask()

@@ -143,8 +143,13 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError (one line) on the first invalid field; returns self."""
-        if self.env.stale_marks == "auto":  # the reactive policy's reading (RlExecutor)
-            self.env.stale_marks = "blocked"
+        if self.env.stale_marks == "auto":  # the policy's own reading of stale marks
+            self.env.stale_marks = self.policy.stale_marks
+        if self.env.stale_marks != self.policy.stale_marks:
+            raise ConfigError(
+                f"env.stale_marks={self.env.stale_marks} but policy.stale_marks="
+                f"{self.policy.stale_marks}: the training window must read marks as the policy will"
+            )
         check_finite(self)
         self.env.validate()
         self.policy.validate()

@@ -89,7 +89,7 @@ class ExplorationShaping(Transform):
         dist = None
         if self.progress and self.metric == "bfs":
             # [B, N, 5]: distance at the robot's cell and at the cells of actions 1..4
-            dist = goal_distances(w.known == FREE, pos, goal, (goal[..., 0] >= 0) & active[:, None])
+            dist = goal_distances(w.known_as(w.cfg.stale_marks) == FREE, pos, goal, (goal[..., 0] >= 0) & active[:, None])
         self._before = (pos, goal, active, dist)
         return tensordict
 
