@@ -106,7 +106,8 @@ def load_weights(net: EpomPolicy, path: str | Path) -> None:
         raise ConfigError(f"init_weights={str(path)!r} is not a file")
     ckpt = load_checkpoint(path, WEIGHTS_KEYS)
     saved = policy_config_from_dict(ckpt["policy_config"])
-    if asdict(saved) != asdict(net.cfg):
+    # the weights fit whatever the window's reading of stale marks (a run may change it)
+    if {**asdict(saved), "stale_marks": None} != {**asdict(net.cfg), "stale_marks": None}:
         raise ConfigError(f"init_weights={str(path)!r} holds a policy {asdict(saved)}, the run's is {asdict(net.cfg)}")
     net.load_state_dict(ckpt["policy"])
 
