@@ -22,7 +22,8 @@ from vorl_trl.cli import report as report_cli
 from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
 from vorl_trl.evaluation.rollout import rollout
 from vorl_trl.execution.base import RandomExecutor
-from vorl_trl.execution.gate import GATE_FEATURES, load_gate, save_gate
+from vorl_trl.execution.gate import GATE_FEATURES, load_gate
+from vorl_trl.training.gate_fit import save_gate
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = ["env=tiny", "runs=2", "progress=false"]

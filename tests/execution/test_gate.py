@@ -10,16 +10,15 @@ import torch
 from vorl_trl.execution.gate import (
     GATE_FEATURES,
     GateConfig,
-    fit_gate,
     gate_probability,
     hysteresis_counters,
     load_gate,
     online_update,
     pseudo_label,
-    save_gate,
     surrogate_score,
     switch_state,
 )
+from vorl_trl.training.gate_fit import fit_gate, save_gate
 
 
 def test_gate__probability_is_logistic():

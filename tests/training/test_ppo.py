@@ -306,7 +306,7 @@ def test_init_weights__the_shipped_asset_loads(tmp_path):
     shipped = load_policy()
     net = EpomPolicy(shipped.cfg)
     load_weights(net, default_checkpoint())
-    for (name, a), b in zip(shipped.state_dict().items(), net.state_dict().values()):
+    for (name, a), b in zip(shipped.state_dict().items(), net.state_dict().values(), strict=True):
         assert torch.equal(a, b), name
     # a run may start from them with another reading of stale marks; not with another network
     load_weights(EpomPolicy(PolicyConfig(**{**shipped.cfg.__dict__, "stale_marks": "passable"})), default_checkpoint())

@@ -1,4 +1,4 @@
-"""`vorl-probe`: the branch-advantage probe (vorl_trl/execution/probe.py) and how well each gate
+"""`vorl-probe`: the branch-advantage probe (vorl_trl/training/probe.py) and how well each gate
 feature set predicts the better branch (cross-validated AUC).
 
     vorl-probe env.dynamic_obstacles=128 worlds=30              # 40x40 / 4 robots, seed 20 000
@@ -31,10 +31,10 @@ from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import build_allocator
 from vorl_trl.execution.features import FEATURE_SETS
-from vorl_trl.execution.gate import fit_gate, save_gate
-from vorl_trl.execution.probe import ALL_FEATURES, collect_probe_pairs, cross_validated_auc
 from vorl_trl.execution.rl_executor import RlExecutor
 from vorl_trl.seeds import DEV_SEED
+from vorl_trl.training.gate_fit import fit_gate, save_gate
+from vorl_trl.training.probe import ALL_FEATURES, collect_probe_pairs, cross_validated_auc
 
 PROG = "vorl-probe"
 log = logging.getLogger("vorl_trl.cli.probe")  # stdout and the job's .log (cli.config.JOB_LOGGING)

@@ -7,7 +7,6 @@ eq:gate_update_w) and eq:gate_update_w / eq:gate_update_b."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
@@ -222,45 +221,6 @@ def bce_loss(z: torch.Tensor, y: torch.Tensor, w: torch.Tensor, b: torch.Tensor,
     logits = z @ w + b
     bce = torch.nn.functional.binary_cross_entropy_with_logits(logits, y)
     return bce + 0.5 * l2 * (w * w).sum()
-
-
-def fit_gate(
-    z: torch.Tensor, y: torch.Tensor, l2: float = 1e-3, steps: int = 200
-) -> tuple[torch.Tensor, torch.Tensor, float, float]:
-    """Warm start: fit (w, b) on (z, y) pairs with the same regularised BCE (L-BFGS, full batch).
-
-    Returns (w [8], b [], loss at w = 0, b = 0, loss after)."""
-    w = torch.zeros(z.shape[-1], dtype=torch.float64, requires_grad=True)
-    b = torch.zeros((), dtype=torch.float64, requires_grad=True)
-    z, y = z.double(), y.double()
-    with torch.no_grad():
-        before = float(bce_loss(z, y, w, b, l2))
-    opt = torch.optim.LBFGS([w, b], max_iter=steps, line_search_fn="strong_wolfe")
-
-    def closure():
-        opt.zero_grad()
-        loss = bce_loss(z, y, w, b, l2)
-        loss.backward()
-        return loss
-
-    opt.step(closure)
-    with torch.no_grad():
-        after = float(bce_loss(z, y, w, b, l2))
-    return w.detach().float(), b.detach().float(), before, after
-
-
-def save_gate(path: str | Path, w: torch.Tensor, b: torch.Tensor, meta: dict,
-              features: tuple[str, ...] = GATE_FEATURES) -> None:  # fmt: skip
-    """A small gate checkpoint: weights, bias, the feature order and metadata (config, counts,
-    losses). Loads with torch.load(weights_only=True). Written atomically, with a digest
-    (`vorl_trl.integrity`)."""
-    from vorl_trl.integrity import save_atomic
-
-    save_atomic(
-        {"w": w.float(), "b": b.float().reshape(()), "features": list(features),
-         "meta": json.loads(json.dumps(meta, default=str))},
-        path,
-    )
 
 
 def load_gate(path: str | Path, features: tuple[str, ...] = GATE_FEATURES

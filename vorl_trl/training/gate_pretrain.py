@@ -19,10 +19,11 @@ from tqdm import tqdm
 from vorl_trl.env.config import EnvConfig, env_preset
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
-from vorl_trl.execution.gate import GateConfig, feature_names, fit_gate, save_gate
+from vorl_trl.execution.gate import GateConfig, feature_names
 from vorl_trl.execution.hybrid import HybridExecutor
 from vorl_trl.execution.loop import run_step
 from vorl_trl.seeds import PRETRAIN_SEED
+from vorl_trl.training.gate_fit import fit_gate, save_gate
 
 
 @dataclass

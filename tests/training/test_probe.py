@@ -7,7 +7,7 @@ import pytest
 import torch
 from hand_worlds import Stay, hand_world
 
-from vorl_trl.execution.probe import (
+from vorl_trl.training.probe import (
     ALL_FEATURES,
     ProbePairs,
     auc,

@@ -26,11 +26,12 @@ from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
 from vorl_trl.execution.base import Executor
 from vorl_trl.execution.features import FEATURE_SETS
-from vorl_trl.execution.gate import GateConfig, fit_gate
+from vorl_trl.execution.gate import GateConfig
 from vorl_trl.execution.hybrid import HybridExecutor, HybridExecutorConfig
 from vorl_trl.execution.loop import advance, decide
 from vorl_trl.planning.bfs import UNREACHABLE
 from vorl_trl.planning.planner import plan_step, yield_to_lower
+from vorl_trl.training.gate_fit import fit_gate
 
 ALL_FEATURES = FEATURE_SETS["vorl"]
 
