@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from vorl_trl.env import EnvConfig, World
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.rollout import rollout
 from vorl_trl.execution.icbs import IcbsExecutor, IcbsExecutorConfig
-from vorl_trl.execution.icbs_kernels import BIG, SOLVED, bfs_field, solve_world
+from vorl_trl.execution.icbs_kernels import BIG, SOLVED, TIMEOUT, bfs_field, solve_world
 
 _DR = (0, -1, 1, 0, 0)
 _DC = (0, 0, 0, -1, 1)
@@ -215,3 +216,64 @@ def test_icbs_executor__masked_never_and_batch_independent():
     assert all(big["masks"]) and all(small["masks"])
     for key in ("el_all", "overlap", "collisions", "blocked", "steps"):
         np.testing.assert_array_equal(big["metrics"][key][2:], small["metrics"][key])
+
+
+def test_icbs__time_limit_times_out_and_off_is_the_deterministic_search():
+    """A 1 ns limit stops the search before its first low-level search (TIMEOUT, nothing
+    expanded); a generous one and none give the same paths and counts as before."""
+    rows = ["......", "##.#.#"]
+    p, H, W = _grid(rows)
+    s = np.array([_cell(0, 0, W), _cell(0, 5, W), _cell(1, 2, W)], dtype=np.int64)
+    g = np.array([_cell(0, 5, W), _cell(0, 0, W), _cell(0, 3, W)], dtype=np.int64)
+    runs = {}
+    for limit in (0, 1, 60_000_000_000):
+        out = np.zeros((3, 13), dtype=np.int32)
+        runs[limit] = (solve_world(p, s, g, H, W, 12, 1, 3, 2000, 200_000, out, limit), out)
+    assert runs[1][0] == (TIMEOUT, 0, 0, 0)
+    assert runs[0][0][0] == SOLVED and runs[0][0][1] > 0
+    assert runs[60_000_000_000][0] == runs[0][0]
+    np.testing.assert_array_equal(runs[60_000_000_000][1], runs[0][1])
+
+
+def _icbs_rollout(cfg: IcbsExecutorConfig) -> tuple[dict, dict, IcbsExecutor]:
+    from vorl_trl.env.goals import NearestFrontierGoals
+
+    world = World(EnvConfig(size=16, robots=3, dynamic_obstacles=4, max_steps=30), 3, seed=5)
+    ex = IcbsExecutor(cfg)
+    res = rollout(world, NearestFrontierGoals(), ex, progress=False)
+    return res.metrics, ex.episode_metrics(), ex
+
+
+def test_icbs_executor__tiny_time_limit_falls_back_and_is_counted():
+    base, counts0, ex0 = _icbs_rollout(IcbsExecutorConfig(window=6))
+    tiny, counts1, ex1 = _icbs_rollout(IcbsExecutorConfig(window=6, time_limit_ms=1e-6))
+    # no limit: no timeouts; every call either solved or ran out of a budget
+    assert counts0["icbs_calls"].sum() > 0 and counts0["icbs_timeouts"].sum() == 0
+    assert ex0.stats["timeouts"] == 0
+    # a 1 ns limit: every call times out, is counted as such (not as a budget fallback), and the
+    # planner ran every step
+    assert (counts1["icbs_timeouts"] == counts1["icbs_calls"]).all()
+    assert counts1["icbs_calls"].sum() > 0 and counts1["icbs_budget_fallbacks"].sum() == 0
+    assert ex1.stats["timeouts"] == ex1.stats["fallbacks"] == ex1.stats["calls"]
+    assert ex1.stats["solved"] == 0
+
+
+def test_icbs_executor__episode_counts_reach_metrics_json(tmp_path):
+    from vorl_trl.evaluation.aggregate import aggregate, episode_metrics
+    from vorl_trl.env.goals import NearestFrontierGoals
+
+    world = World(EnvConfig(size=16, robots=3, dynamic_obstacles=4, max_steps=20), 2, seed=5)
+    ex = IcbsExecutor(IcbsExecutorConfig(window=6, time_limit_ms=1e-6))
+    res = rollout(world, NearestFrontierGoals(), ex, progress=False)
+    res.extra.update(ex.episode_metrics())
+    episodes = episode_metrics(res)
+    assert all(e["icbs_timeouts"] == e["icbs_calls"] > 0 for e in episodes)
+    assert aggregate(episodes)["icbs_timeouts"]["mean"] > 0
+
+
+def test_icbs__config_time_limit():
+    assert IcbsExecutorConfig().time_limit_ns == 0
+    assert IcbsExecutorConfig(time_limit_ms=2.5).validate().time_limit_ns == 2_500_000
+    for bad in (0, -1.0, math.nan, math.inf, True):
+        with pytest.raises(ConfigError, match="executor.time_limit_ms"):
+            IcbsExecutorConfig(time_limit_ms=bad).validate()

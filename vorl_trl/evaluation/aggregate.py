@@ -64,8 +64,11 @@ _SCALARS = (
 # sent and lost ((sender, receiver) pairs in range, directly or relayed), cells sent, cells a
 # robot observed that were new to it but known to the team (redundant coverage due to stale
 # maps), new-to-itself cells, and reassignments to a goal a teammate holds (conflicting claims).
+# Of executor=icbs (IcbsExecutor.episode_metrics): its calls, and those that fell back to the
+# planner for running out of a budget or of the time limit.
 EXTRA_SCALARS = ("messages_sent", "messages_lost", "cells_sent", "redundant_cells",
-                 "own_new_cells", "conflicting_claims", "redundant_share")  # fmt: skip
+                 "own_new_cells", "conflicting_claims", "redundant_share",
+                 "icbs_calls", "icbs_budget_fallbacks", "icbs_timeouts")  # fmt: skip
 
 
 @dataclass
@@ -112,7 +115,7 @@ def episode_metrics(result: RolloutResult) -> list[dict[str, Any]]:
                 "device": result.device,
             }
         )
-        for key, values in result.extra.items():  # comm=limited: the channel's counts
+        for key, values in result.extra.items():  # the channel's counts (comm=limited), icbs's
             value = values[b]
             out[-1][key] = float(value) if np.issubdtype(values.dtype, np.floating) else int(value)
     return out

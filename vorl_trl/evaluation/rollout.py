@@ -50,7 +50,7 @@ class RolloutResult:
     device: str
     robots: int  # N
     records: list[dict[str, np.ndarray]] = field(default_factory=list)  # SPEC 7 arrays, first K
-    # further per-episode metrics [B] (comm=limited: the channel's counts, evaluation/comm.py)
+    # further per-episode metrics [B] (comm=limited: the channel's counts; executor=icbs: its calls)
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 

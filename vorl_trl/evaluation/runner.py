@@ -224,6 +224,9 @@ def run_setting(
     result = rollout(world, allocator, executor, record=cfg.record, progress=show)
     if channel is not None:
         attach_comm(result, channel)
+    counts = getattr(executor, "episode_metrics", None)  # executor=icbs: its calls and timeouts
+    if counts is not None:
+        result.extra.update(counts())
     out = summarize_setting(cfg, setting_of(cfg, world), result, Path(out_dir))
     if cfg.env.map is not None:  # the map the worlds were given, as it was used
         out.entry["map"] = {"map": cfg.env.map, "height": world.H, "width": world.W,

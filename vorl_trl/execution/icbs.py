@@ -12,15 +12,25 @@ windowed cost, `icbs_kernels`); the robots execute it and the world is replanned
 `replan_every` steps, or at once when a goal changes, a robot is off its planned cell (a
 blocked move or a collision), or the next planned cell of some robot is occupied now.
 
-A search that runs out of its budgets (`max_expansions`, `max_nodes`) is counted in `stats`
-and the world runs the project's planner (`executor=astar`'s move, lower index first) for that
-step, with branch PLANNER; the ICBS moves carry branch REACTIVE (code 0, "not the planner"), so
-the results' pi_plan of an ICBS row is the share of robot-steps that fell back to the planner.
+A search that runs out of its budgets (`max_expansions`, `max_nodes`) or of its wall-clock
+limit (`time_limit_ms`, off by default) is counted in `stats` and the world runs the project's
+planner (`executor=astar`'s move, lower index first) for that step, with branch PLANNER (a
+CBS node short of the goal is not conflict-free, so there is no "best plan so far" to run); the
+ICBS moves carry branch REACTIVE (code 0, "not the planner"), so the results' pi_plan of an ICBS
+row is the share of robot-steps that fell back to the planner. Per episode, `episode_metrics`
+gives the calls, the budget fallbacks and the timeouts (metrics.json: `icbs_calls`,
+`icbs_budget_fallbacks`, `icbs_timeouts`).
+
+The time limit is off by default: a wall-clock limit makes a run depend on the machine and its
+load (on the shared 2-core machine a call's time varies several-fold), while the deterministic
+budgets already bound every call and keep runs reproducible.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import math
 
 import numpy as np
 import torch
@@ -29,7 +39,7 @@ from vorl_trl.env.dynamics import FREE, OCCUPIED
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
 from vorl_trl.execution.base import EXECUTORS, PLANNER, REACTIVE, ExecOutput, Executor
-from vorl_trl.execution.icbs_kernels import SOLVED, solve_worlds
+from vorl_trl.execution.icbs_kernels import SOLVED, TIMEOUT, solve_worlds
 from vorl_trl.planning.planner import plan_step, yield_to_lower
 
 SEARCH = REACTIVE  # branch code of a move taken from the executor's own search (not the planner)
@@ -48,6 +58,9 @@ class IcbsExecutorConfig:
     max_meta: int = 3  # largest meta-agent (joint A* over its members)
     max_expansions: int = 20_000  # low-level expansions per call (then: planner fallback)
     max_nodes: int = 256  # constraint-tree nodes per call
+    # wall-clock limit per world's call in ms (then: planner fallback, counted); None: off, as
+    # a limit makes results depend on the machine and its load (the budgets above bound a call)
+    time_limit_ms: float | None = None
     unknown_passable: bool = True  # plan through unknown cells (False: known-free cells only)
 
     def validate(self) -> IcbsExecutorConfig:
@@ -64,7 +77,18 @@ class IcbsExecutorConfig:
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise ConfigError(f"executor.{key} must be an integer in [{lo}, {hi}], got {value!r}")
+        limit = self.time_limit_ms
+        if limit is not None and (
+            isinstance(limit, bool) or not isinstance(limit, (int, float))
+            or not math.isfinite(limit) or not 0 < limit <= 3.6e6
+        ):  # fmt: skip
+            raise ConfigError(f"executor.time_limit_ms must be null or a number in (0, 3.6e6], got {limit!r}")
         return self
+
+    @property
+    def time_limit_ns(self) -> int:
+        """The kernel's limit: 0 when off, else at least 1 ns."""
+        return 0 if self.time_limit_ms is None else max(1, int(self.time_limit_ms * 1e6))
 
     @staticmethod
     def associated_class() -> type:
@@ -81,8 +105,8 @@ class IcbsExecutor(Executor):
     def __init__(self, cfg: IcbsExecutorConfig | None = None):
         self.cfg = (cfg or IcbsExecutorConfig()).validate()
         self._shape: tuple[int, int] | None = None
-        self.stats = {"calls": 0, "solved": 0, "fallbacks": 0, "expansions": 0, "nodes": 0,
-                      "merges": 0}  # fmt: skip
+        self.stats = {"calls": 0, "solved": 0, "fallbacks": 0, "timeouts": 0, "expansions": 0,
+                      "nodes": 0, "merges": 0}  # fmt: skip
 
     def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
         B, N, w = world.B, world.N, self.cfg.window
@@ -91,8 +115,17 @@ class IcbsExecutor(Executor):
             self.plan = np.zeros((B, N, w + 1), dtype=np.int64)  # planned flat cells, t0..t0+w
             self.plan_t = np.full(B, -1, dtype=np.int64)  # world t when planned, -1: none
             self.plan_goals = np.full((B, N), -2, dtype=np.int64)
+            self.counts = np.zeros((3, B), dtype=np.int64)  # per world: calls, budget outs, timeouts
             return
-        self.plan_t[mask.cpu().numpy()] = -1
+        m = mask.cpu().numpy()
+        self.plan_t[m] = -1
+        self.counts[:, m] = 0
+
+    def episode_metrics(self) -> dict[str, np.ndarray]:
+        """Per world [B] since its last reset: ICBS calls, calls that ran out of a budget and
+        calls that ran out of time (both then took the planner fallback)."""
+        keys = ("icbs_calls", "icbs_budget_fallbacks", "icbs_timeouts")
+        return {key: self.counts[i].copy() for i, key in enumerate(keys)}
 
     def _due(self, world: World, pos: np.ndarray, goals: np.ndarray, blocked: np.ndarray):
         """[B] bool: worlds to replan now."""
@@ -135,9 +168,13 @@ class IcbsExecutor(Executor):
             solve_worlds(
                 np.ascontiguousarray(passable), np.ascontiguousarray(pos[idx]),
                 np.ascontiguousarray(goals[idx]), H, W, w, c.merge_bound, c.max_meta,
-                c.max_nodes, c.max_expansions, paths, stats,
+                c.max_nodes, c.max_expansions, c.time_limit_ns, paths, stats,
             )  # fmt: skip
             ok = stats[:, 0] == SOLVED
+            late = stats[:, 0] == TIMEOUT
+            self.counts[0, idx] += 1
+            self.counts[1, idx[~ok & ~late]] += 1
+            self.counts[2, idx[late]] += 1
             t = world.t.cpu().numpy()
             self.plan[idx[ok]] = paths[ok]
             self.plan_t[idx[ok]] = t[idx[ok]]
@@ -147,6 +184,7 @@ class IcbsExecutor(Executor):
             self.stats["calls"] += int(idx.size)
             self.stats["solved"] += int(ok.sum())
             self.stats["fallbacks"] += int((~ok).sum())
+            self.stats["timeouts"] += int(late.sum())
             self.stats["expansions"] += int(stats[:, 1].sum())
             self.stats["nodes"] += int(stats[:, 2].sum())
             self.stats["merges"] += int(stats[:, 3].sum())

@@ -18,17 +18,27 @@ Low level: space-time A* (h = BFS distance, consistent) for single agents; for a
 joint space-time A* whose members can "park" (stay on their goal for good, cost frozen).
 
 Budgets: `max_expansions` low-level expansions and `max_nodes` constraint-tree nodes per call;
-when one runs out the call returns status 0 and the executor uses the planner fallback. Every
+when one runs out the call returns FAILED and the executor uses the planner fallback. Every
 loop is bounded and deterministic (ties broken by fixed keys), so a run is reproducible.
+Optionally a wall-clock limit per call (`time_limit_ns` > 0, CLOCK_MONOTONIC read through
+libc's clock_gettime from compiled code): checked before each of the root's low-level searches
+and before each constraint-tree node is expanded, so a call overruns it by at most one node's
+work (two low-level searches, MDDs, conflict counts); a call that hits it returns TIMEOUT. With
+the limit off (0) the clock is never read and the search is the deterministic one above.
 
 Cells are flat indices r * W + c; -1 is "none".
 """
 
 from __future__ import annotations
 
+import time
+
 import numba
 import numpy as np
+from llvmlite import ir
 from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numba.typed import Dict
 
 from vorl_trl.env.kernels import _dispatch
@@ -37,8 +47,36 @@ BIG = 1 << 28  # "unreachable" in h fields and costs
 _DR = np.array([0, -1, 1, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, 0, -1, 1], dtype=np.int64)
 
-# Status codes of `solve_world`.
-FAILED, SOLVED = 0, 1
+# Status codes of `solve_world`: out of a budget, solved, out of its time limit.
+FAILED, SOLVED, TIMEOUT = 0, 1, 2
+_CLOCK_ID = int(time.CLOCK_MONOTONIC)
+
+
+@intrinsic
+def monotonic_ns(typingctx):  # pragma: no cover
+    """CLOCK_MONOTONIC in nanoseconds (int64), for nopython code: a direct call of libc's
+    clock_gettime on a stack timespec, resolved by symbol name (so, unlike a ctypes function
+    pointer, it leaves the caller cacheable). Linux / POSIX timespec {int64 s, int64 ns}."""
+
+    def codegen(context, builder, signature, args):
+        i32, i64 = ir.IntType(32), ir.IntType(64)
+        timespec = ir.LiteralStructType([i64, i64])
+        fnty = ir.FunctionType(i32, [i32, timespec.as_pointer()])
+        clock_gettime = cgutils.get_or_insert_function(builder.module, fnty, "clock_gettime")
+        ts = cgutils.alloca_once(builder, timespec)
+        builder.call(clock_gettime, [i32(_CLOCK_ID), ts])
+        sec = builder.load(builder.gep(ts, [i32(0), i32(0)], inbounds=True))
+        nsec = builder.load(builder.gep(ts, [i32(0), i32(1)], inbounds=True))
+        return builder.add(builder.mul(sec, i64(1_000_000_000)), nsec)
+
+    return types.int64(), codegen
+
+
+@numba.njit(cache=True)
+def _out_of_time(t0, limit_ns):  # pragma: no cover
+    """The call that started at t0 (monotonic_ns) has used up limit_ns (never when limit_ns <= 0:
+    the clock is not read)."""
+    return limit_ns > 0 and monotonic_ns() - t0 >= limit_ns
 
 
 @numba.njit(cache=True, inline="always")
@@ -450,11 +488,13 @@ def _conflicts(paths, grp, N, w, out, cap):  # pragma: no cover
 @numba.njit(cache=True)
 def solve_world(
     passable, starts, goals_in, H, W, w, merge_bound, max_meta, max_nodes, max_expansions,
-    paths_out,
+    paths_out, time_limit_ns=0,
 ):  # pragma: no cover
     """ICBS on one world. passable [H*W] uint8; starts, goals_in [N] int64 flat cells (goal -1:
-    none, the agent stays); writes paths_out [N, w+1] int32 (only when solved).
-    Returns (status SOLVED / FAILED, low-level expansions, CT nodes generated, merges)."""
+    none, the agent stays); writes paths_out [N, w+1] int32 (only when solved); time_limit_ns
+    the call's wall-clock limit (0: none). Returns (status SOLVED / FAILED / TIMEOUT, low-level
+    expansions, CT nodes generated, merges)."""
+    t0 = monotonic_ns() if time_limit_ns > 0 else 0
     N = starts.shape[0]
     HW = H * W
     goals = goals_in.copy()
@@ -502,6 +542,8 @@ def solve_world(
             if grp[a] != a:
                 gcost[0, a] = 0
                 continue
+            if _out_of_time(t0, time_limit_ns):
+                return TIMEOUT, expansions, nodes, merges
             mark += 2
             c, e = _plan_group(
                 a, grp, N, starts, goals, hf, passable, H, W, w, lca, lct, lcv, lcu, 0,
@@ -526,6 +568,8 @@ def solve_world(
                 return SOLVED, expansions, nodes, merges
             if expansions >= max_expansions or nodes >= max_nodes or nn + 2 >= M:
                 return FAILED, expansions, nodes, merges
+            if _out_of_time(t0, time_limit_ns):
+                return TIMEOUT, expansions, nodes, merges
             # the node's constraints
             ncons = 0
             q = n
@@ -656,15 +700,15 @@ def solve_world(
 
 def _solve_worlds(
     passable, starts, goals, H, W, w, merge_bound, max_meta, max_nodes, max_expansions,
-    paths_out, stats_out,
+    time_limit_ns, paths_out, stats_out,
 ):  # pragma: no cover
     """`solve_world` for K worlds in parallel: passable [K, H*W] uint8, starts/goals [K, N]
     int64, paths_out [K, N, w+1] int32, stats_out [K, 4] int64 (status, expansions, CT nodes,
-    merges)."""
+    merges); time_limit_ns per world's call (0: none)."""
     for k in numba.prange(passable.shape[0]):
         st, e, nd, mg = solve_world(
             passable[k], starts[k], goals[k], H, W, w, merge_bound, max_meta, max_nodes,
-            max_expansions, paths_out[k],
+            max_expansions, paths_out[k], time_limit_ns,
         )
         stats_out[k, 0] = st
         stats_out[k, 1] = e
