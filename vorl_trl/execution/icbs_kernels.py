@@ -44,6 +44,7 @@ from numba.typed import Dict
 from vorl_trl.env.kernels import _dispatch
 
 BIG = 1 << 28  # "unreachable" in h fields and costs
+MAX_JOINT_STATES = 20_000  # joint A* states of a meta-agent's search
 _DR = np.array([0, -1, 1, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, 0, -1, 1], dtype=np.int64)
 
@@ -285,6 +286,132 @@ def mdd_singletons(
 
 
 @numba.njit(cache=True)
+def _joint_h(members, k, park, hs_fields, cells):  # pragma: no cover
+    """Sum of h over the members not parked (bit m of park) at cells [k]."""
+    hsum = 0
+    for m in range(k):
+        if not (park >> m) & 1:
+            hsum += hs_fields[members[m], cells[m]]
+    return hsum
+
+
+@numba.njit(cache=True)
+def _joint_key(cells, k, park, t):  # pragma: no cover
+    """The index key of the joint state (cells [k], park, t)."""
+    key = 0
+    for m in range(k):
+        key = key * 8192 + cells[m]
+    return (key * 8 + park) * 64 + t
+
+
+@numba.njit(cache=True)
+def _joint_options(
+    members, k, goals, hs_fields, passable, H, W, t, park, cells, c_agent, c_t, c_v, c_u, ncons,
+    opts, nopt,
+):  # pragma: no cover
+    """Each member's actions from the joint state (cells, park) at t into opts [3, 6], nopt [3]
+    (a parked member only stays; 5 = park, allowed on the goal with no later vertex constraint
+    on it). False when some member has none."""
+    for m in range(k):
+        a = members[m]
+        v = cells[m]
+        nopt[m] = 0
+        if (park >> m) & 1:
+            opts[m, 0] = 0
+            nopt[m] = 1
+            continue
+        for act in range(5):
+            u = _nbr(v, act, H, W)
+            if u < 0 or not passable[u] or hs_fields[a, u] >= BIG:
+                continue
+            if not _allowed(a, v, u, t + 1, c_agent, c_t, c_v, c_u, ncons):
+                continue
+            opts[m, nopt[m]] = act
+            nopt[m] += 1
+        if v == goals[a] and _goal_free_after(a, v, t, c_agent, c_t, c_v, c_u, ncons):
+            opts[m, nopt[m]] = 5
+            nopt[m] += 1
+    for m in range(k):
+        if nopt[m] == 0:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _combination_move(opts, ctr, k, park, cells, H, W, newpos):  # pragma: no cover
+    """Combination ctr [k] of the options: newpos [k]; returns (new park bits, steps paid,
+    whether the members stay apart: no shared cell, no swap)."""
+    npark = park
+    paid = 0
+    for m in range(k):
+        act = opts[m, ctr[m]]
+        if act == 5:
+            npark |= 1 << m
+            newpos[m] = cells[m]
+        else:
+            newpos[m] = _nbr(cells[m], act, H, W)
+            if not (park >> m) & 1:
+                paid += 1
+    ok = True
+    for m1 in range(k):
+        for m2 in range(m1 + 1, k):
+            if newpos[m1] == newpos[m2]:
+                ok = False
+            if newpos[m1] == cells[m2] and newpos[m2] == cells[m1]:
+                ok = False
+    return npark, paid, ok
+
+
+@numba.njit(cache=True)
+def _next_combination(ctr, nopt, k):  # pragma: no cover
+    """Advance the mixed-radix counter ctr [k] (digit m below nopt[m]); False after the last."""
+    m = 0
+    while m < k:
+        ctr[m] += 1
+        if ctr[m] < nopt[m]:
+            return True
+        ctr[m] = 0
+        m += 1
+    return False
+
+
+@numba.njit(cache=True)
+def _joint_expand(
+    s, members, k, hs_fields, H, W, opts, nopt, ctr, newpos, pos, st, index, ns, heap_k, heap_s,
+    nh,
+):  # pragma: no cover
+    """Generate the successors of joint state s (every combination of the members' options
+    whose members stay apart); a state reached more cheaply than before is (re)written and
+    pushed. pos [cap, 3] cells, st [cap, 4] (t, park, g, parent) of the states; index: key ->
+    state; ctr, newpos [3] scratch. Returns (states used, heap size)."""
+    t = st[s, 0]
+    park = st[s, 1]
+    for m in range(k):
+        ctr[m] = 0
+    while True:
+        npark, paid, ok = _combination_move(opts, ctr, k, park, pos[s], H, W, newpos)
+        if ok:
+            kk = _joint_key(newpos, k, npark, t + 1)
+            g2 = st[s, 2] + paid
+            prev = -1
+            if kk in index:
+                prev = index[kk]
+            if prev < 0 or st[prev, 2] > g2:
+                if prev < 0:
+                    prev = ns
+                    ns += 1
+                    index[kk] = prev
+                for m in range(k):
+                    pos[prev, m] = newpos[m]
+                st[prev, 0], st[prev, 1], st[prev, 2], st[prev, 3] = t + 1, npark, g2, s
+                h2 = _joint_h(members, k, npark, hs_fields, newpos)
+                if nh < heap_k.shape[0]:
+                    nh = _heap_push(heap_k, heap_s, nh, np.int64(g2 + h2) * 64 + (63 - (t + 1)), prev)
+        if not _next_combination(ctr, nopt, k):
+            return ns, nh
+
+
+@numba.njit(cache=True)
 def astar_joint(
     members, k, starts, goals, hs_fields, passable, H, W, w, c_agent, c_t, c_v, c_u, ncons,
     budget, max_states, paths_out,
@@ -297,29 +424,16 @@ def astar_joint(
     the members' rows. Returns (cost, expansions); cost BIG when none was found within budget."""
     cap = max_states
     pos = np.empty((cap, 3), dtype=np.int64)
-    st_t = np.empty(cap, dtype=np.int64)
-    st_park = np.empty(cap, dtype=np.int64)
-    st_g = np.empty(cap, dtype=np.int64)
-    st_par = np.empty(cap, dtype=np.int64)
+    st = np.empty((cap, 4), dtype=np.int64)  # t, park bits, g, parent state
     heap_k = np.empty(cap * 16 + 16, dtype=np.int64)
     heap_s = np.empty(cap * 16 + 16, dtype=np.int64)
     index = Dict.empty(key_type=types.int64, value_type=types.int64)
-    ns = 0
     for m in range(k):
         pos[0, m] = starts[members[m]]
-    st_t[0] = 0
-    st_park[0] = 0
-    st_g[0] = 0
-    st_par[0] = -1
+    st[0, 0], st[0, 1], st[0, 2], st[0, 3] = 0, 0, 0, -1
     ns = 1
-    hsum = 0
-    for m in range(k):
-        hsum += hs_fields[members[m], pos[0, m]]
-    nh = _heap_push(heap_k, heap_s, 0, np.int64(hsum) * 64 + 63, 0)
-    key0 = 0
-    for m in range(k):
-        key0 = key0 * 8192 + pos[0, m]
-    index[key0 * 512] = 0
+    nh = _heap_push(heap_k, heap_s, 0, np.int64(_joint_h(members, k, 0, hs_fields, pos[0])) * 64 + 63, 0)
+    index[_joint_key(pos[0], k, 0, 0)] = 0
     expansions = 0
     opts = np.empty((3, 6), dtype=np.int64)  # per member: action (5 = park)
     nopt = np.empty(3, dtype=np.int64)
@@ -327,111 +441,28 @@ def astar_joint(
     newpos = np.empty(3, dtype=np.int64)
     while nh > 0:
         key, s, nh = _heap_pop(heap_k, heap_s, nh)
-        t = st_t[s]
-        park = st_park[s]
-        f = key // 64
-        hsum = 0
-        for m in range(k):
-            if not (park >> m) & 1:
-                hsum += hs_fields[members[m], pos[s, m]]
-        if st_g[s] + hsum != f:
+        t = st[s, 0]
+        park = st[s, 1]
+        hsum = _joint_h(members, k, park, hs_fields, pos[s])
+        if st[s, 2] + hsum != key // 64:
             continue  # a stale heap entry (the state was reached more cheaply later)
         expansions += 1
         if t == w or park == (1 << k) - 1:
-            # walk back and write the members' rows
-            q = s
+            q = s  # walk back and write the members' rows
             while q >= 0:
                 for m in range(k):
-                    paths_out[members[m], st_t[q]] = pos[q, m]
-                q = st_par[q]
+                    paths_out[members[m], st[q, 0]] = pos[q, m]
+                q = st[q, 3]
             for t2 in range(t + 1, w + 1):
                 for m in range(k):
                     paths_out[members[m], t2] = pos[s, m]
-            return st_g[s] + hsum, expansions
+            return st[s, 2] + hsum, expansions
         if expansions > budget or ns + 216 > cap:
             return BIG, expansions
-        for m in range(k):
-            a = members[m]
-            v = pos[s, m]
-            nopt[m] = 0
-            if (park >> m) & 1:
-                opts[m, 0] = 0
-                nopt[m] = 1
-                continue
-            for act in range(5):
-                u = _nbr(v, act, H, W)
-                if u < 0 or not passable[u] or hs_fields[a, u] >= BIG:
-                    continue
-                if not _allowed(a, v, u, t + 1, c_agent, c_t, c_v, c_u, ncons):
-                    continue
-                opts[m, nopt[m]] = act
-                nopt[m] += 1
-            if v == goals[a] and _goal_free_after(a, v, t, c_agent, c_t, c_v, c_u, ncons):
-                opts[m, nopt[m]] = 5
-                nopt[m] += 1
-        bad = False
-        for m in range(k):
-            if nopt[m] == 0:
-                bad = True
-        if bad:
-            continue
-        for m in range(k):
-            ctr[m] = 0
-        while True:
-            npark = park
-            paid = 0
-            for m in range(k):
-                act = opts[m, ctr[m]]
-                if act == 5:
-                    npark |= 1 << m
-                    newpos[m] = pos[s, m]
-                else:
-                    newpos[m] = _nbr(pos[s, m], act, H, W)
-                    if not (park >> m) & 1:
-                        paid += 1
-            ok = True
-            for m1 in range(k):
-                for m2 in range(m1 + 1, k):
-                    if newpos[m1] == newpos[m2]:
-                        ok = False
-                    if newpos[m1] == pos[s, m2] and newpos[m2] == pos[s, m1]:
-                        ok = False
-            if ok:
-                kk = 0
-                for m in range(k):
-                    kk = kk * 8192 + newpos[m]
-                kk = (kk * 8 + npark) * 64 + (t + 1)
-                g2 = st_g[s] + paid
-                prev = -1
-                if kk in index:
-                    prev = index[kk]
-                if prev < 0 or st_g[prev] > g2:
-                    if prev < 0:
-                        prev = ns
-                        ns += 1
-                        index[kk] = prev
-                    for m in range(k):
-                        pos[prev, m] = newpos[m]
-                    st_t[prev] = t + 1
-                    st_park[prev] = npark
-                    st_g[prev] = g2
-                    st_par[prev] = s
-                    h2 = 0
-                    for m in range(k):
-                        if not (npark >> m) & 1:
-                            h2 += hs_fields[members[m], newpos[m]]
-                    if nh < heap_k.shape[0]:
-                        nh = _heap_push(heap_k, heap_s, nh, np.int64(g2 + h2) * 64 + (63 - (t + 1)), prev)
-            # next combination (mixed radix)
-            m = 0
-            while m < k:
-                ctr[m] += 1
-                if ctr[m] < nopt[m]:
-                    break
-                ctr[m] = 0
-                m += 1
-            if m == k:
-                break
+        if _joint_options(members, k, goals, hs_fields, passable, H, W, t, park, pos[s],
+                          c_agent, c_t, c_v, c_u, ncons, opts, nopt):  # fmt: skip
+            ns, nh = _joint_expand(s, members, k, hs_fields, H, W, opts, nopt, ctr, newpos, pos,
+                                   st, index, ns, heap_k, heap_s, nh)  # fmt: skip
     return BIG, expansions
 
 
@@ -486,6 +517,246 @@ def _conflicts(paths, grp, N, w, out, cap):  # pragma: no cover
 
 
 @numba.njit(cache=True)
+def _goal_fields(passable, starts, goals_in, H, W):  # pragma: no cover
+    """(goals, hf): the goals, a missing (-1) or unreachable one replaced by the start (the
+    agent holds its cell), and hf [N, H*W] int32 the BFS distances to them."""
+    N = starts.shape[0]
+    goals = goals_in.copy()
+    hf = np.empty((N, H * W), dtype=np.int32)
+    for a in range(N):
+        if goals[a] < 0:
+            goals[a] = starts[a]
+        bfs_field(passable, goals[a], H, W, hf[a])
+        if hf[a, starts[a]] >= BIG:  # goal out of reach: the agent holds its cell
+            goals[a] = starts[a]
+            bfs_field(passable, goals[a], H, W, hf[a])
+    return goals, hf
+
+
+@numba.njit(cache=True)
+def _tree_arrays(M, N, w):  # pragma: no cover
+    """Storage of M constraint-tree nodes: (paths [M, N, w+1] int32, gcost [M, N] (each
+    group's cost on its leader), nconf [M], parent [M], con [4, M] (agent, t, v, u of the
+    constraint the node adds; u -1: a vertex constraint), mdd [M, N, w+1] int32 (singleton
+    levels, `mdd_singletons`), mdd_ok [M, N] (mdd valid))."""
+    return (
+        np.empty((M, N, w + 1), dtype=np.int32), np.zeros((M, N), dtype=np.int64),
+        np.zeros(M, dtype=np.int64), np.full(M, -1, dtype=np.int64), np.empty((4, M), dtype=np.int64),
+        np.empty((M, N, w + 1), dtype=np.int32), np.zeros((M, N), dtype=np.bool_),
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _plan_root(
+    grp, N, starts, goals, hf, passable, H, W, w, tree, lcon, scratch, hk, hs, mark, budget,
+    cbuf, t0, time_limit_ns,
+):  # pragma: no cover
+    """Node 0: every group planned without constraints. Returns (SOLVED when planned, FAILED
+    when a group has no path, TIMEOUT; expansions; mark)."""
+    paths, gcost, nconf, parent, con, mdd, mdd_ok = tree
+    expansions = 0
+    for a in range(N):
+        if grp[a] != a:
+            gcost[0, a] = 0
+            continue
+        if _out_of_time(t0, time_limit_ns):
+            return TIMEOUT, expansions, mark
+        mark += 2
+        c, e = _plan_group(
+            a, grp, N, starts, goals, hf, passable, H, W, w, lcon[0], lcon[1], lcon[2], lcon[3],
+            0, scratch[0], scratch[1], hk, hs, mark, budget - expansions, MAX_JOINT_STATES, paths[0],
+        )  # fmt: skip
+        expansions += e
+        if c >= BIG:
+            return FAILED, expansions, mark
+        gcost[0, a] = c
+    parent[0] = -1
+    mdd_ok[0, :] = False
+    nconf[0] = _conflicts(paths[0], grp, N, w, cbuf, 0)
+    return SOLVED, expansions, mark
+
+
+@numba.njit(cache=True)
+def _node_constraints(n, parent, con, lcon):  # pragma: no cover
+    """Copy the constraints on the path from node n up to the root into lcon [4, M]; returns
+    their count."""
+    ncons = 0
+    q = n
+    while q > 0:
+        for i in range(4):
+            lcon[i, ncons] = con[i, q]
+        ncons += 1
+        q = parent[q]
+    return ncons
+
+
+@numba.njit(cache=True)
+def _choose_conflict(
+    n, nc, cbuf, grp, N, starts, goals, hf, passable, H, W, w, tree, lcon, ncons, scratch, mark,
+):  # pragma: no cover
+    """The conflict of node n to split on: the first cardinal one (both sides' MDDs have a
+    single cell there), else the first semi-cardinal, else the first (ICBS prioritisation; a
+    meta-agent's side counts as non-cardinal). Returns (its row in cbuf, its class 0..2, mark)."""
+    gcost, mdd, mdd_ok = tree[1], tree[5], tree[6]
+    best = -1
+    best_cls = -1
+    for i in range(min(nc, 256)):
+        a, b, t, v1, v2 = cbuf[i, 0], cbuf[i, 1], cbuf[i, 2], cbuf[i, 3], cbuf[i, 4]
+        cls = 0
+        for side in range(2):
+            x = a if side == 0 else b
+            if grp[x] != x:
+                continue
+            solo = True
+            for y in range(N):
+                if y != x and grp[y] == x:
+                    solo = False
+            if not solo:
+                continue
+            if not mdd_ok[n, x]:
+                mark += 2
+                mdd_singletons(
+                    x, starts[x], goals[x], gcost[n, x], hf[x], passable, H, W, w,
+                    lcon[0], lcon[1], lcon[2], lcon[3], ncons, scratch[0], scratch[2], mark, mdd[n, x],
+                )  # fmt: skip
+                mdd_ok[n, x] = True
+            if v2 < 0:
+                hit = mdd[n, x, t] == v1
+            elif side == 0:
+                hit = mdd[n, x, t - 1] == v1 and mdd[n, x, t] == v2
+            else:
+                hit = mdd[n, x, t - 1] == v2 and mdd[n, x, t] == v1
+            if hit:
+                cls += 1
+        if cls > best_cls:
+            best_cls = cls
+            best = i
+            if cls == 2:
+                break
+    return best, best_cls, mark
+
+
+@numba.njit(cache=True)
+def _merge(ga, gb, grp, counts, N, merge_bound, max_meta, HW):  # pragma: no cover
+    """Count a conflict between groups ga and gb; merge them (MA-CBS) when they have conflicted
+    more than merge_bound times and the meta-agent stays within max_meta. True when merged."""
+    lo, hi = min(ga, gb), max(ga, gb)
+    counts[lo, hi] += 1
+    size = 0
+    for y in range(N):
+        if grp[y] == ga or grp[y] == gb:
+            size += 1
+    if counts[lo, hi] > merge_bound and size <= max_meta and HW < 8192:
+        for y in range(N):
+            if grp[y] == hi:
+                grp[y] = lo
+        return True
+    return False
+
+
+@numba.njit(cache=True)
+def _child(
+    n, c, side, x, t, v1, v2, ncons, grp, N, starts, goals, hf, passable, H, W, w, tree, lcon,
+    scratch, hk, hs, mark, budget, cbuf,
+):  # pragma: no cover
+    """Node c: node n plus side `side`'s constraint of the conflict (a, b, t, v1, v2) on agent
+    x, x's group replanned (its MDDs invalid, its conflicts counted). Returns (the group's new
+    cost, BIG when it has no path; expansions; mark)."""
+    paths, gcost, nconf, parent, con, mdd, mdd_ok = tree
+    parent[c] = n
+    con[0, c] = x
+    con[1, c] = t
+    if v2 < 0:
+        con[2, c], con[3, c] = v1, -1
+    elif side == 0:
+        con[2, c], con[3, c] = v2, v1
+    else:
+        con[2, c], con[3, c] = v1, v2
+    for i in range(4):
+        lcon[i, ncons] = con[i, c]
+    paths[c, :, :] = paths[n, :, :]
+    gcost[c, :] = gcost[n, :]
+    mdd_ok[c, :] = mdd_ok[n, :]
+    mdd[c, :, :] = mdd[n, :, :]
+    g = grp[x]
+    mark += 2
+    cost, e = _plan_group(
+        g, grp, N, starts, goals, hf, passable, H, W, w, lcon[0], lcon[1], lcon[2], lcon[3],
+        ncons + 1, scratch[0], scratch[1], hk, hs, mark, budget, MAX_JOINT_STATES, paths[c],
+    )  # fmt: skip
+    if cost < BIG:
+        gcost[c, g] = cost
+        for y in range(N):
+            if grp[y] == g:
+                mdd_ok[c, y] = False
+        nconf[c] = _conflicts(paths[c], grp, N, w, cbuf, 0)
+    return cost, e, mark
+
+
+@numba.njit(cache=True)
+def _copy_node(src, dst, tree):  # pragma: no cover
+    """Node src's paths, costs, MDDs, parent, constraint and conflict count into slot dst."""
+    paths, gcost, nconf, parent, con, mdd, mdd_ok = tree
+    paths[dst, :, :] = paths[src, :, :]
+    gcost[dst, :] = gcost[src, :]
+    mdd_ok[dst, :] = mdd_ok[src, :]
+    mdd[dst, :, :] = mdd[src, :, :]
+    parent[dst] = parent[src]
+    for i in range(4):
+        con[i, dst] = con[i, src]
+    nconf[dst] = nconf[src]
+
+
+@numba.njit(cache=True)
+def _split(
+    n, nc, best, best_cls, ncons, nn, grp, N, starts, goals, hf, passable, H, W, w, tree,
+    lcon, scratch, hk, hs, mark, budget, cbuf, heap_k, heap_s, nh,
+):  # pragma: no cover
+    """Expand node n on conflict cbuf[best] = (a, b, t, v1, v2): a child per side (slots nn,
+    nn + 1), or a bypass (a child of n's cost with fewer conflicts lends n its paths, n is
+    pushed again, when the conflict is not cardinal). Surviving children are compacted to nn..
+    and pushed. Returns (heap size, nodes used, nodes generated, expansions, mark)."""
+    paths, gcost, nconf, parent, con, mdd, mdd_ok = tree
+    a, b, t, v1, v2 = cbuf[best, 0], cbuf[best, 1], cbuf[best, 2], cbuf[best, 3], cbuf[best, 4]
+    nn0 = nn
+    soc_n = gcost[n].sum()
+    kid_ok = np.zeros(2, dtype=np.bool_)
+    expansions = 0
+    generated = 0
+    for side in range(2):
+        x = a if side == 0 else b
+        c = nn0 + side
+        cost, e, mark = _child(
+            n, c, side, x, t, v1, v2, ncons, grp, N, starts, goals, hf, passable, H, W, w, tree,
+            lcon, scratch, hk, hs, mark, budget - expansions, cbuf,
+        )  # fmt: skip
+        expansions += e
+        if cost >= BIG:
+            continue
+        kid_ok[side] = True
+        g = grp[x]
+        if best_cls < 2 and cost == gcost[n, g] and nconf[c] < nc:
+            for y in range(N):  # bypass: adopt the child's path, no split
+                if grp[y] == g:
+                    paths[n, y, :] = paths[c, y, :]
+                    mdd_ok[n, y] = False
+            nconf[n] = nconf[c]
+            nh = _heap_push(heap_k, heap_s, nh, soc_n * 4096 + min(nconf[n], 4095), n)
+            return nh, nn, generated, expansions, mark
+    for side in range(2):
+        if not kid_ok[side]:
+            continue
+        c = nn0 + side
+        if c != nn:  # compact: the first child was pruned
+            _copy_node(c, nn, tree)
+            c = nn
+        generated += 1
+        nh = _heap_push(heap_k, heap_s, nh, gcost[c].sum() * 4096 + min(nconf[c], 4095), c)
+        nn += 1
+    return nh, nn, generated, expansions, mark
+
+
+@numba.njit(cache=True)
 def solve_world(
     passable, starts, goals_in, H, W, w, merge_bound, max_meta, max_nodes, max_expansions,
     paths_out, time_limit_ns=0,
@@ -497,34 +768,15 @@ def solve_world(
     t0 = monotonic_ns() if time_limit_ns > 0 else 0
     N = starts.shape[0]
     HW = H * W
-    goals = goals_in.copy()
-    hf = np.empty((N, HW), dtype=np.int32)
-    for a in range(N):
-        if goals[a] < 0:
-            goals[a] = starts[a]
-        bfs_field(passable, goals[a], H, W, hf[a])
-        if hf[a, starts[a]] >= BIG:  # goal out of reach: the agent holds its cell
-            goals[a] = starts[a]
-            bfs_field(passable, goals[a], H, W, hf[a])
+    goals, hf = _goal_fields(passable, starts, goals_in, H, W)
     L = (w + 1) * HW
     scratch = np.zeros((3, L), dtype=np.int32)  # A* stamp, A* parent, MDD marks
     hk = np.empty(L, dtype=np.int64)
     hs = np.empty(L, dtype=np.int64)
     M = max_nodes + 3
-    paths = np.empty((M, N, w + 1), dtype=np.int32)
-    gcost = np.zeros((M, N), dtype=np.int64)
-    nconf = np.zeros(M, dtype=np.int64)
-    parent = np.full(M, -1, dtype=np.int64)
-    ca = np.empty(M, dtype=np.int64)
-    ct = np.empty(M, dtype=np.int64)
-    cv = np.empty(M, dtype=np.int64)
-    cu = np.empty(M, dtype=np.int64)
-    mdd = np.empty((M, N, w + 1), dtype=np.int32)
-    mdd_ok = np.zeros((M, N), dtype=np.bool_)
-    lca = np.empty(M, dtype=np.int64)
-    lct = np.empty(M, dtype=np.int64)
-    lcv = np.empty(M, dtype=np.int64)
-    lcu = np.empty(M, dtype=np.int64)
+    tree = _tree_arrays(M, N, w)
+    paths, gcost, nconf = tree[0], tree[1], tree[2]
+    lcon = np.empty((4, M), dtype=np.int64)  # the constraints of the node being expanded
     cbuf = np.empty((256, 5), dtype=np.int64)
     heap_k = np.empty(4 * M + 8, dtype=np.int64)
     heap_s = np.empty(4 * M + 8, dtype=np.int64)
@@ -534,28 +786,14 @@ def solve_world(
     nodes = 0
     merges = 0
     mark = 1
-    max_states = 20000
     while True:  # one pass per (re)start
-        # root
-        nn = 0
-        for a in range(N):
-            if grp[a] != a:
-                gcost[0, a] = 0
-                continue
-            if _out_of_time(t0, time_limit_ns):
-                return TIMEOUT, expansions, nodes, merges
-            mark += 2
-            c, e = _plan_group(
-                a, grp, N, starts, goals, hf, passable, H, W, w, lca, lct, lcv, lcu, 0,
-                scratch[0], scratch[1], hk, hs, mark, max_expansions - expansions, max_states, paths[0],
-            )
-            expansions += e
-            if c >= BIG:
-                return FAILED, expansions, nodes, merges
-            gcost[0, a] = c
-        parent[0] = -1
-        mdd_ok[0, :] = False
-        nconf[0] = _conflicts(paths[0], grp, N, w, cbuf, 0)
+        status, e, mark = _plan_root(
+            grp, N, starts, goals, hf, passable, H, W, w, tree, lcon, scratch, hk, hs, mark,
+            max_expansions - expansions, cbuf, t0, time_limit_ns,
+        )  # fmt: skip
+        expansions += e
+        if status != SOLVED:
+            return status, expansions, nodes, merges
         nn = 1
         nodes += 1
         nh = _heap_push(heap_k, heap_s, 0, gcost[0].sum() * 4096 + min(nconf[0], 4095), 0)
@@ -570,130 +808,22 @@ def solve_world(
                 return FAILED, expansions, nodes, merges
             if _out_of_time(t0, time_limit_ns):
                 return TIMEOUT, expansions, nodes, merges
-            # the node's constraints
-            ncons = 0
-            q = n
-            while q > 0:
-                lca[ncons], lct[ncons], lcv[ncons], lcu[ncons] = ca[q], ct[q], cv[q], cu[q]
-                ncons += 1
-                q = parent[q]
-            # classify: cardinal (2), semi-cardinal (1), non-cardinal (0) from the MDDs
-            best = -1
-            best_cls = -1
-            for i in range(min(nc, 256)):
-                a, b, t, v1, v2 = cbuf[i, 0], cbuf[i, 1], cbuf[i, 2], cbuf[i, 3], cbuf[i, 4]
-                cls = 0
-                for side in range(2):
-                    x = a if side == 0 else b
-                    if grp[x] != x:
-                        continue
-                    solo = True
-                    for y in range(N):
-                        if y != x and grp[y] == x:
-                            solo = False
-                    if not solo:
-                        continue
-                    if not mdd_ok[n, x]:
-                        mark += 2
-                        mdd_singletons(
-                            x, starts[x], goals[x], gcost[n, x], hf[x], passable, H, W, w,
-                            lca, lct, lcv, lcu, ncons, scratch[0], scratch[2], mark, mdd[n, x],
-                        )
-                        mdd_ok[n, x] = True
-                    if v2 < 0:
-                        hit = mdd[n, x, t] == v1
-                    elif side == 0:
-                        hit = mdd[n, x, t - 1] == v1 and mdd[n, x, t] == v2
-                    else:
-                        hit = mdd[n, x, t - 1] == v2 and mdd[n, x, t] == v1
-                    if hit:
-                        cls += 1
-                if cls > best_cls:
-                    best_cls = cls
-                    best = i
-                    if cls == 2:
-                        break
-            a, b, t, v1, v2 = cbuf[best, 0], cbuf[best, 1], cbuf[best, 2], cbuf[best, 3], cbuf[best, 4]
-            ga, gb = grp[a], grp[b]
-            # meta-agent merge (MA-CBS) with restart
-            lo, hi = min(ga, gb), max(ga, gb)
-            counts[lo, hi] += 1
-            size = 0
-            for y in range(N):
-                if grp[y] == ga or grp[y] == gb:
-                    size += 1
-            if counts[lo, hi] > merge_bound and size <= max_meta and HW < 8192:
-                for y in range(N):
-                    if grp[y] == hi:
-                        grp[y] = lo
+            ncons = _node_constraints(n, tree[3], tree[4], lcon)
+            best, best_cls, mark = _choose_conflict(
+                n, nc, cbuf, grp, N, starts, goals, hf, passable, H, W, w, tree, lcon, ncons,
+                scratch, mark,
+            )  # fmt: skip
+            if _merge(grp[cbuf[best, 0]], grp[cbuf[best, 1]], grp, counts, N, merge_bound, max_meta, HW):
                 merges += 1
                 restart = True
-                break
-            # split: two children, one constraint each
-            soc_n = gcost[n].sum()
-            kids = np.empty(2, dtype=np.int64)
-            kid_ok = np.zeros(2, dtype=np.bool_)
-            bypassed = False
-            for side in range(2):
-                x = a if side == 0 else b
-                c = nn + side
-                parent[c] = n
-                ca[c] = x
-                ct[c] = t
-                if v2 < 0:
-                    cv[c], cu[c] = v1, -1
-                elif side == 0:
-                    cv[c], cu[c] = v2, v1
-                else:
-                    cv[c], cu[c] = v1, v2
-                lca[ncons], lct[ncons], lcv[ncons], lcu[ncons] = ca[c], ct[c], cv[c], cu[c]
-                paths[c, :, :] = paths[n, :, :]
-                gcost[c, :] = gcost[n, :]
-                mdd_ok[c, :] = mdd_ok[n, :]
-                mdd[c, :, :] = mdd[n, :, :]
-                g = grp[x]
-                mark += 2
-                cost, e = _plan_group(
-                    g, grp, N, starts, goals, hf, passable, H, W, w, lca, lct, lcv, lcu,
-                    ncons + 1, scratch[0], scratch[1], hk, hs, mark, max_expansions - expansions, max_states, paths[c],
-                )
-                expansions += e
-                kids[side] = c
-                if cost >= BIG:
-                    continue
-                kid_ok[side] = True
-                gcost[c, g] = cost
-                for y in range(N):
-                    if grp[y] == g:
-                        mdd_ok[c, y] = False
-                nconf[c] = _conflicts(paths[c], grp, N, w, cbuf, 0)
-                if best_cls < 2 and cost == gcost[n, g] and nconf[c] < nc:
-                    # bypass: adopt the child's path, no split
-                    for y in range(N):
-                        if grp[y] == g:
-                            paths[n, y, :] = paths[c, y, :]
-                            mdd_ok[n, y] = False
-                    bypassed = True
-                    break
-            if bypassed:
-                nconf[n] = nconf[c]
-                nh = _heap_push(heap_k, heap_s, nh, soc_n * 4096 + min(nconf[n], 4095), n)
-                continue
-            for side in range(2):
-                if not kid_ok[side]:
-                    continue
-                c = kids[side]
-                if c != nn:  # compact: the first child was pruned
-                    paths[nn, :, :] = paths[c, :, :]
-                    gcost[nn, :] = gcost[c, :]
-                    mdd_ok[nn, :] = mdd_ok[c, :]
-                    mdd[nn, :, :] = mdd[c, :, :]
-                    parent[nn], ca[nn], ct[nn], cv[nn], cu[nn] = parent[c], ca[c], ct[c], cv[c], cu[c]
-                    nconf[nn] = nconf[c]
-                    c = nn
-                nodes += 1
-                nh = _heap_push(heap_k, heap_s, nh, gcost[c].sum() * 4096 + min(nconf[c], 4095), c)
-                nn += 1
+                break  # restart from a new root
+            nh, nn, generated, e, mark = _split(
+                n, nc, best, best_cls, ncons, nn, grp, N, starts, goals, hf, passable,
+                H, W, w, tree, lcon, scratch, hk, hs, mark, max_expansions - expansions, cbuf,
+                heap_k, heap_s, nh,
+            )  # fmt: skip
+            nodes += generated
+            expansions += e
         if not restart:
             return FAILED, expansions, nodes, merges
 
