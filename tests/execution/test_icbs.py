@@ -259,8 +259,8 @@ def test_icbs_executor__tiny_time_limit_falls_back_and_is_counted():
 
 
 def test_icbs_executor__episode_counts_reach_metrics_json(tmp_path):
-    from vorl_trl.evaluation.aggregate import aggregate, episode_metrics
     from vorl_trl.env.goals import NearestFrontierGoals
+    from vorl_trl.evaluation.aggregate import aggregate, episode_metrics
 
     world = World(EnvConfig(size=16, robots=3, dynamic_obstacles=4, max_steps=20), 2, seed=5)
     ex = IcbsExecutor(IcbsExecutorConfig(window=6, time_limit_ms=1e-6))
@@ -277,3 +277,77 @@ def test_icbs__config_time_limit():
     for bad in (0, -1.0, math.nan, math.inf, True):
         with pytest.raises(ConfigError, match="executor.time_limit_ms"):
             IcbsExecutorConfig(time_limit_ms=bad).validate()
+
+
+def _brute_force_three(p, H, W, s, g, w) -> int:
+    """Optimal windowed sum of costs of three agents: every triple of paths (pairwise
+    vertex / swap conflict tables, then the cheapest conflict-free triple)."""
+    P, C = [], []
+    for a in range(3):
+        P.append(_all_paths(int(s[a]), p, H, W, w))
+        h = np.empty(H * W, dtype=np.int32)
+        bfs_field(p, int(g[a]), H, W, h)
+        C.append(np.array([_path_cost(q, int(g[a]), h) for q in P[a]]))
+
+    def free(x, y):  # [Px, Py] bool: paths x_i and y_j never meet nor swap
+        A, B = P[x][:, None, :], P[y][None, :, :]
+        vertex = (A[..., 1:] == B[..., 1:]).any(-1)
+        swap = ((A[..., 1:] == B[..., :-1]) & (A[..., :-1] == B[..., 1:])).any(-1)
+        return ~(vertex | swap)
+
+    f01, f02, f12 = free(0, 1), free(0, 2), free(1, 2)
+    pair12 = np.where(f12, C[1][:, None] + C[2][None, :], BIG)
+    best = BIG
+    for i in range(len(P[0])):
+        ok = f01[i][:, None] & f02[i][None, :]
+        best = min(best, int(C[0][i] + np.where(ok, pair12, BIG).min()))
+    return best
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 5, 9])
+def test_icbs__three_agents_cost_equals_brute_force(seed):
+    """Three agents on a 3x3 grid with one obstacle, half of them cycling through each other's
+    cells (instances where coordination costs: the optimum is above the sum of the shortest
+    paths): plain ICBS and ICBS with meta-agents (merge_bound 0, joint A*) reach the optimum."""
+    rng = np.random.default_rng(seed)
+    H, W, w = 3, 3, 5
+    p = np.ones(H * W, dtype=np.uint8)
+    p[rng.integers(H * W)] = 0
+    free = np.flatnonzero(p)
+    s = rng.choice(free, 3, replace=False).astype(np.int64)
+    g = np.roll(s, 1) if rng.random() < 0.5 else rng.choice(free, 3, replace=False).astype(np.int64)
+    optimum = _brute_force_three(p, H, W, s, g, w)
+    shortest = 0
+    for a in range(3):
+        h = np.empty(H * W, dtype=np.int32)
+        bfs_field(p, int(g[a]), H, W, h)
+        shortest += int(h[s[a]])
+    assert shortest < optimum < BIG
+    for bound in (0, 10**6):
+        out = np.zeros((3, w + 1), dtype=np.int32)
+        status, _, nodes, merges = solve_world(p, s, g, H, W, w, bound, 3, 5000, 10**6, out)
+        assert status == SOLVED and (merges > 0) == (bound == 0)
+        _check_moves(out, p, H, W, s)
+        assert _conflicts(out) == 0
+        assert sum(_costs(out, p, H, W, g)) == optimum
+
+
+def test_icbs_executor__never_sends_a_masked_move():
+    """The search may route through a cell the mask forbids (a stale dynamic-obstacle mark it
+    reads as passable; here patched to be adjacent, as sensing at radius >= 1 never leaves it
+    in practice): the feasibility filter turns that move into a stay."""
+    import torch
+
+    from tests.hand_worlds import hand_world
+
+    rows = ["#####", "..#..", "#####"]
+    world = hand_world(rows, [(1, 1)], [(1, 4)])
+    world.static[:, 1, 2] = False  # (1, 2) is a dynamic obstacle's mark, not a wall
+    stale = torch.zeros_like(world.static)
+    stale[:, 1, 2] = True
+    world.stale_marks = lambda: stale
+    ex = IcbsExecutor(IcbsExecutorConfig(window=6))
+    out = ex.act(world)
+    assert ex.plan[0, 0, 1] == _cell(1, 2, 5)  # the plan goes through the mark
+    assert not bool(world.action_mask()[0, 0, 4])
+    assert int(out.actions[0, 0]) == 0

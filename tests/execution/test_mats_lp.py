@@ -89,3 +89,27 @@ def test_mats_lp__masked_never_and_same_result_whatever_the_batch():
 def test_mats_lp__config_rejects_invalid(field, value):
     with pytest.raises(ConfigError, match=f"executor.{field}"):
         MatsLpExecutorConfig(**{field: value}).validate()
+
+
+class _PriorIntoTheWall(torch.nn.Module):
+    """A prior that ignores the action mask and puts almost all its mass on `up`."""
+
+    def __init__(self):
+        super().__init__()
+        self.cfg = PolicyConfig(obs_radius=5, goal_distance=True, visited=True)
+
+    def forward(self, window, goal_vec, mask):
+        M = window.shape[0]
+        logits = torch.tensor([0.0, 8.0, 0.0, 0.0, 0.0]).expand(M, 5)
+        return logits, torch.zeros(M, 1), None
+
+
+def test_mats_lp__a_prior_on_a_masked_move_never_sends_it():
+    """The wall above the robot masks `up`; the prior wants `up` anyway: the search gives a
+    masked action no prior (so no visit) and the feasibility filter would catch it."""
+    rows = ["......", "..#...", "......"]
+    world = hand_world(rows, [(2, 2)], [(0, 2)])
+    assert not bool(world.action_mask()[0, 0, 1])
+    ex = MatsLpExecutor(MatsLpExecutorConfig(expansions=60), net=_PriorIntoTheWall())
+    out = ex.act(world)
+    assert int(out.actions[0, 0]) in (3, 4)  # around the wall, the only moves that progress

@@ -28,9 +28,8 @@ budgets already bound every call and keep runs reproducible.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
