@@ -306,5 +306,5 @@ def test_init_weights__the_shipped_asset_loads(tmp_path):
     shipped = load_policy()
     net = EpomPolicy(shipped.cfg)
     load_weights(net, default_checkpoint())
-    for (name, a), b in zip(shipped.state_dict().items(), net.state_dict().values()):
+    for (name, a), b in zip(shipped.state_dict().items(), net.state_dict().values(), strict=True):
         assert torch.equal(a, b), name

@@ -17,8 +17,9 @@ import logging
 import signal
 import time
 from collections import deque
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -34,7 +35,7 @@ from vorl_trl.execution.dhc import DhcNet, masked_argmax
 from vorl_trl.integrity import CorruptFile, load_verified, save_atomic
 from vorl_trl.training.dqn_config import DqnTrainConfig
 from vorl_trl.training.dqn_env import ACTION, MASK, OBS, POS, H, make_dqn_env, make_replay_items
-from vorl_trl.training.ppo import _set_threads, _Signals, _writer
+from vorl_trl.training.ppo import _Signals, _Stop, open_writer, start_run
 from vorl_trl.training.segment_tree import install as install_segment_trees
 
 log = logging.getLogger(__name__)
@@ -168,14 +169,78 @@ def _restore(ckpt: dict, net, loss, optim, sched) -> dict:
 
 
 # ---------------------------------------------------------------------- training
+class _Learner(NamedTuple):
+    """What `build` returns: the online net, the loss's value module, the loss (with the
+    target net), its target updater, the optimizer and its scheduler."""
+
+    net: DhcNet
+    value: TensorDictModule
+    loss: DQNLoss
+    updater: HardUpdate
+    optim: torch.optim.Optimizer
+    sched: torch.optim.lr_scheduler.LRScheduler
+
+
+@dataclass
+class _Sitting:
+    """What one sitting of `train` carries from batch to batch."""
+
+    cfg: DqnTrainConfig
+    run_dir: Path
+    learner: _Learner
+    rb: TensorDictPrioritizedReplayBuffer
+    writer: Any  # TensorBoard SummaryWriter, or None
+    signals: _Signals
+    state: dict  # the checkpointed counters and curriculum stage
+    history: list[dict]  # metrics.json's rows
+    results: deque  # the curriculum window: episode successes of the least exploring worlds
+    next_ckpt: int  # checkpoint when the update count reaches this
+    wall0: float
+    frames0: int
+    stored: int = 0  # robot-transitions put into the replay buffer this sitting
+
+    @property
+    def ckpt_path(self) -> Path:
+        return self.run_dir / "checkpoints" / "last.pt"
+
+    def save(self) -> None:
+        save_checkpoint(self.ckpt_path, self.learner.net, self.learner.loss, self.learner.optim,
+                        self.learner.sched, self.state, self.cfg)  # fmt: skip
+
+    def write_metrics(self) -> dict:
+        return _write_metrics(self.run_dir, self.cfg, self.history, self.state, self.wall0, self.frames0)
+
+
 def train(cfg: DqnTrainConfig, run_dir: str | Path) -> dict:
     """Run DQN; writes run_dir/{checkpoints/last.pt, metrics.json, tb/}. Returns the summary."""
-    cfg.validate()
-    run_dir = Path(run_dir)
-    if cfg.threads:
-        _set_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
-    net, value, loss, updater, optim, sched = build(cfg)
+    run_dir = start_run(cfg, run_dir)
+    learner = _Learner(*build(cfg))
+    state, history = _start_state(cfg, run_dir, learner)
+    if state["frames"] >= cfg.collector.total_frames:
+        return {**state, "note": "nothing to do"}
+    rb = _replay_buffer(cfg)
+    writer = open_writer(cfg.logger.tensorboard, run_dir, state["updates"])
+    actor = TensorDictModule(DhcActor(learner.net, epsilons(cfg), cfg.seed + state["batches"]),
+                             in_keys=[OBS, POS, H, MASK], out_keys=[ACTION, ("next", *H)])  # fmt: skip
+    every = cfg.logger.checkpoint_every_updates
+    sit = _Sitting(cfg, run_dir, learner, rb, writer, _Signals(), state, history,
+                   deque(state["stage_results"], maxlen=cfg.curriculum.window),
+                   next_ckpt=(state["updates"] // every + 1) * every, wall0=time.perf_counter(),
+                   frames0=state["frames"])  # fmt: skip
+    sit.signals.install()
+    stop = None
+    while stop is None:
+        stop = _run_stage(sit, actor)
+    sit.signals.restore()
+    sit.save()
+    if writer is not None:
+        writer.close()
+    return {**sit.write_metrics(), "stopped": stop}
+
+
+def _start_state(cfg: DqnTrainConfig, run_dir: Path, learner: _Learner) -> tuple[dict, list[dict]]:
+    """(state, history) to start from: fresh counters, or `cfg.resume` loaded into the learner
+    (a resumed run keeps the history rows up to its checkpoint)."""
     state = {"frames": 0, "updates": 0, "batches": 0, "stage": 0, "episodes": 0,
              "stage_results": [], "stage_log": []}  # fmt: skip
     history: list[dict] = []
@@ -183,136 +248,167 @@ def train(cfg: DqnTrainConfig, run_dir: str | Path) -> dict:
         ckpt = load_checkpoint(cfg.resume)
         if ckpt["net_config"] != asdict(cfg.net):
             raise ConfigError(f"resume={cfg.resume}: the checkpoint's net {ckpt['net_config']} is not the run's")
-        state = _restore(ckpt, net, loss, optim, sched)
+        state = _restore(ckpt, learner.net, learner.loss, learner.optim, learner.sched)
         old = run_dir / "metrics.json"
         if old.is_file():
             history = [h for h in json.loads(old.read_text()).get("history", [])
                        if h["updates"] <= state["updates"]]  # fmt: skip
-    if state["frames"] >= cfg.collector.total_frames:
-        return {**state, "note": "nothing to do"}
-    d, n_max = cfg.dqn, cfg.max_robots
+    return state, history
+
+
+def _replay_buffer(cfg: DqnTrainConfig) -> TensorDictPrioritizedReplayBuffer:
+    """The prioritized replay of stored-state sequences (one item: one world, all its robots)."""
+    d = cfg.dqn
     install_segment_trees()
-    rb = TensorDictPrioritizedReplayBuffer(
+    return TensorDictPrioritizedReplayBuffer(
         alpha=d.alpha, beta=d.beta, eps=1e-4, priority_key="td_error",
-        storage=LazyTensorStorage(max(1, d.buffer_transitions // n_max)),
+        storage=LazyTensorStorage(max(1, d.buffer_transitions // cfg.max_robots)),
         batch_size=cfg.items_per_batch,
     )  # fmt: skip
-    writer = _writer(run_dir, purge_step=state["updates"] + 1 if state["updates"] else None) if cfg.logger.tensorboard else None
-    ckpt_path = run_dir / "checkpoints" / "last.pt"
-    actor = TensorDictModule(DhcActor(net, epsilons(cfg), cfg.seed + state["batches"]),
-                             in_keys=[OBS, POS, H, MASK], out_keys=[ACTION, ("next", *H)])  # fmt: skip
-    wall0, frames0, stored = time.perf_counter(), state["frames"], 0
-    results = deque(state["stage_results"], maxlen=cfg.curriculum.window)
-    signals = _Signals().install()
-    stop, next_ckpt = None, (state["updates"] // cfg.logger.checkpoint_every_updates + 1) * cfg.logger.checkpoint_every_updates
-    while stop is None:
-        stage = state["stage"]
-        env_cfg = stage_env_cfg(cfg, stage)
-        B, T, N = cfg.collector.num_envs, cfg.collector.steps_per_batch, env_cfg.robots
-        env = make_dqn_env(env_cfg, _allocator(cfg), B, cfg.seed, state["batches"] * B,
-                           cfg.net.obs_radius, cfg.net.hidden, cfg.reward, cfg.algo == "pico", cfg.device)  # fmt: skip
-        collector = Collector(env, actor, frames_per_batch=B * T, total_frames=-1,
-                              trust_policy=True, auto_register_policy_transforms=False)  # fmt: skip
-        tail, advanced = None, False
-        t_collect0 = time.perf_counter()
-        signals.collecting = True
-        try:
-            for data in collector:
-                signals.collecting = False
-                t_collect = time.perf_counter() - t_collect0
-                data = data.copy()
-                state["frames"] += B * T * N
-                state["batches"] += 1
-                # ---- replay items
-                hist = data if tail is None else torch.cat([tail, data], 1)
-                items, consumed = make_replay_items(hist, d.seq_len, d.n_step, d.gamma, n_max,
-                                                    cfg.algo == "pico")  # fmt: skip
-                tail = hist[:, consumed:]
-                if items is not None:
-                    rb.extend(items)
-                    stored += items.shape[0] * N
-                # ---- curriculum bookkeeping
-                done = data.get(("next", "done")).squeeze(-1)  # [B, T]
-                counted = done[B - max(1, round(cfg.curriculum.stat_share * B)):]  # least epsilon
-                success = data.get(("next", "terminated")).squeeze(-1)[B - counted.shape[0]:]
-                for s in success[counted].tolist():
-                    results.append(bool(s))
-                state["episodes"] += int(done.sum())
-                # ---- updates
-                t_update0 = time.perf_counter()
-                parts_log: dict[str, list] = {}
-                if stored >= d.learning_starts:
-                    for _ in range(d.updates_per_batch):
-                        batch = rb.sample()
-                        total, parts = loss_step(cfg, value, loss, batch)
-                        optim.zero_grad(set_to_none=True)
-                        total.backward()
-                        gn = nn.utils.clip_grad_norm_(net.parameters(), d.grad_clip)
-                        if not bool(torch.isfinite(total) & torch.isfinite(gn)):
-                            raise RuntimeError(f"non-finite loss at update {state['updates']}: stopped, the last checkpoint is kept")
-                        optim.step()
-                        sched.step()
-                        updater.step()
-                        rb.update_tensordict_priority(batch)
-                        state["updates"] += 1
-                        parts["grad_norm"] = gn.detach()
-                        for k, v in parts.items():
-                            parts_log.setdefault(k, []).append(float(v))
-                t_update = time.perf_counter() - t_update0
-                # ---- log
-                row = _row(state, data, results, parts_log, t_collect, t_update, wall0, frames0,
-                           optim, len(rb))  # fmt: skip
-                history.append(row)
-                if state["batches"] % cfg.logger.log_every == 0:
-                    log.info("batch %d: stage %d updates %d frames %d reward %.4f pass %.2f",
-                             state["batches"], stage, state["updates"], state["frames"],
-                             row["train/reward"], row["train/stage_pass_rate"])  # fmt: skip
-                if writer is not None:
-                    for key, v in row.items():
-                        if "/" in key:
-                            writer.add_scalar(key, v, state["frames"])
-                    writer.flush()
-                # ---- curriculum
-                c = cfg.curriculum
-                if (stage + 1 < len(c.sizes) and len(results) == c.window
-                        and sum(results) >= c.pass_rate * c.window):  # fmt: skip
-                    state["stage"] = stage + 1
-                    state["stage_log"].append({"stage": stage + 1, "frames": state["frames"],
-                                               "updates": state["updates"]})  # fmt: skip
-                    results.clear()
-                    advanced = True
-                state["stage_results"] = list(results)
-                _write_metrics(run_dir, cfg, history, state, wall0, frames0)
-                if state["updates"] >= next_ckpt:
-                    save_checkpoint(ckpt_path, net, loss, optim, sched, state, cfg)
-                    next_ckpt += cfg.logger.checkpoint_every_updates
-                if state["frames"] >= cfg.collector.total_frames:
-                    stop = "total_frames"
-                elif cfg.max_wall_s is not None and time.perf_counter() - wall0 >= cfg.max_wall_s:
-                    stop = "max_wall_s"
-                elif signals.received is not None:
-                    stop = signal.Signals(signals.received).name
-                if stop or advanced:
-                    break
-                t_collect0 = time.perf_counter()
-                signals.collecting = True
-        except _stop_types():
-            stop = signal.Signals(signals.received).name if signals.received else "signal"
-        finally:
+
+
+def _run_stage(sit: _Sitting, actor: TensorDictModule) -> str | None:
+    """Batches of the current curriculum stage's worlds until the stage is passed (None) or
+    the sitting ends (why: total_frames, max_wall_s, the signal's name)."""
+    cfg, stage = sit.cfg, sit.state["stage"]
+    env_cfg = stage_env_cfg(cfg, stage)
+    B, T, N = cfg.collector.num_envs, cfg.collector.steps_per_batch, env_cfg.robots
+    env = make_dqn_env(env_cfg, _allocator(cfg), B, cfg.seed, sit.state["batches"] * B,
+                       cfg.net.obs_radius, cfg.net.hidden, cfg.reward, cfg.algo == "pico", cfg.device)  # fmt: skip
+    collector = Collector(env, actor, frames_per_batch=B * T, total_frames=-1,
+                          trust_policy=True, auto_register_policy_transforms=False)  # fmt: skip
+    tail, stop, signals = None, None, sit.signals
+    t_collect0 = time.perf_counter()
+    signals.collecting = True
+    try:
+        for data in collector:
             signals.collecting = False
-            collector.shutdown()
-    signals.restore()
-    save_checkpoint(ckpt_path, net, loss, optim, sched, state, cfg)
-    if writer is not None:
-        writer.close()
-    summary = _write_metrics(run_dir, cfg, history, state, wall0, frames0)
-    return {**summary, "stopped": stop}
+            t_collect = time.perf_counter() - t_collect0
+            tail, advanced = _batch(sit, data.copy(), tail, N, t_collect)
+            stop = _stop_reason(sit)
+            if stop or advanced:
+                break
+            t_collect0 = time.perf_counter()
+            signals.collecting = True
+    except _Stop:
+        stop = signal.Signals(signals.received).name if signals.received else "signal"
+    finally:
+        signals.collecting = False
+        collector.shutdown()
+    return stop
 
 
-def _stop_types():
-    from vorl_trl.training.ppo import _Stop
+def _batch(sit: _Sitting, data: TensorDict, tail: TensorDict | None, N: int, t_collect: float):
+    """One collected batch [B, T] of N robots: replay items, curriculum counts, updates, the
+    logged row, the next stage, metrics.json and the checkpoint. Returns (the steps not yet cut
+    into items, whether the stage was passed)."""
+    cfg, state = sit.cfg, sit.state
+    stage = state["stage"]
+    state["frames"] += cfg.collector.num_envs * cfg.collector.steps_per_batch * N
+    state["batches"] += 1
+    tail = _store(sit, data, tail, N)
+    _count_episodes(sit, data)
+    t_update0 = time.perf_counter()
+    parts_log = _updates(sit) if sit.stored >= cfg.dqn.learning_starts else {}
+    t_update = time.perf_counter() - t_update0
+    row = _row(state, data, sit.results, parts_log, t_collect, t_update, sit.wall0, sit.frames0,
+               sit.learner.optim, len(sit.rb))  # fmt: skip
+    sit.history.append(row)
+    _log_batch(sit, row, stage)
+    advanced = _next_stage(sit, stage)
+    state["stage_results"] = list(sit.results)
+    sit.write_metrics()
+    if state["updates"] >= sit.next_ckpt:
+        sit.save()
+        sit.next_ckpt += cfg.logger.checkpoint_every_updates
+    return tail, advanced
 
-    return (_Stop,)
+
+def _store(sit: _Sitting, data: TensorDict, tail: TensorDict | None, N: int) -> TensorDict:
+    """Cut the steps not yet stored (`tail`) and `data` into replay items and store them;
+    returns the steps left over."""
+    d = sit.cfg.dqn
+    hist = data if tail is None else torch.cat([tail, data], 1)
+    items, consumed = make_replay_items(hist, d.seq_len, d.n_step, d.gamma, sit.cfg.max_robots,
+                                        sit.cfg.algo == "pico")  # fmt: skip
+    if items is not None:
+        sit.rb.extend(items)
+        sit.stored += items.shape[0] * N
+    return hist[:, consumed:]
+
+
+def _count_episodes(sit: _Sitting, data: TensorDict) -> None:
+    """The curriculum window gets the successes of the episodes that ended in the least
+    exploring worlds (the last `stat_share` of them); every ended episode is counted."""
+    B = sit.cfg.collector.num_envs
+    done = data.get(("next", "done")).squeeze(-1)  # [B, T]
+    counted = done[B - max(1, round(sit.cfg.curriculum.stat_share * B)):]  # least epsilon
+    success = data.get(("next", "terminated")).squeeze(-1)[B - counted.shape[0]:]
+    sit.results.extend(bool(s) for s in success[counted].tolist())
+    sit.state["episodes"] += int(done.sum())
+
+
+def _updates(sit: _Sitting) -> dict[str, list[float]]:
+    """`dqn.updates_per_batch` gradient steps on replay samples (priorities and target net
+    updated); each step's loss parts, per name. RuntimeError on a non-finite loss or gradient."""
+    (net, value, loss, updater, optim, sched), d = sit.learner, sit.cfg.dqn
+    parts_log: dict[str, list[float]] = {}
+    for _ in range(d.updates_per_batch):
+        batch = sit.rb.sample()
+        total, parts = loss_step(sit.cfg, value, loss, batch)
+        optim.zero_grad(set_to_none=True)
+        total.backward()
+        gn = nn.utils.clip_grad_norm_(net.parameters(), d.grad_clip)
+        if not bool(torch.isfinite(total) & torch.isfinite(gn)):
+            raise RuntimeError(f"non-finite loss at update {sit.state['updates']}: stopped, the last checkpoint is kept")
+        optim.step()
+        sched.step()
+        updater.step()
+        sit.rb.update_tensordict_priority(batch)
+        sit.state["updates"] += 1
+        parts["grad_norm"] = gn.detach()
+        for k, v in parts.items():
+            parts_log.setdefault(k, []).append(float(v))
+    return parts_log
+
+
+def _log_batch(sit: _Sitting, row: dict, stage: int) -> None:
+    """A log line every `logger.log_every` batches; the row's scalars to TensorBoard (flushed)."""
+    state = sit.state
+    if state["batches"] % sit.cfg.logger.log_every == 0:
+        log.info("batch %d: stage %d updates %d frames %d reward %.4f pass %.2f",
+                 state["batches"], stage, state["updates"], state["frames"],
+                 row["train/reward"], row["train/stage_pass_rate"])  # fmt: skip
+    if sit.writer is not None:
+        for key, v in row.items():
+            if "/" in key:
+                sit.writer.add_scalar(key, v, state["frames"])
+        sit.writer.flush()
+
+
+def _next_stage(sit: _Sitting, stage: int) -> bool:
+    """Whether the curriculum passes on from `stage`: a full window with `pass_rate` successes
+    (then the next stage is logged and the window emptied)."""
+    c, state = sit.cfg.curriculum, sit.state
+    if (stage + 1 < len(c.sizes) and len(sit.results) == c.window
+            and sum(sit.results) >= c.pass_rate * c.window):  # fmt: skip
+        state["stage"] = stage + 1
+        state["stage_log"].append({"stage": stage + 1, "frames": state["frames"],
+                                   "updates": state["updates"]})  # fmt: skip
+        sit.results.clear()
+        return True
+    return False
+
+
+def _stop_reason(sit: _Sitting) -> str | None:
+    """Why the sitting ends after this batch (None: it goes on)."""
+    if sit.state["frames"] >= sit.cfg.collector.total_frames:
+        return "total_frames"
+    if sit.cfg.max_wall_s is not None and time.perf_counter() - sit.wall0 >= sit.cfg.max_wall_s:
+        return "max_wall_s"
+    if sit.signals.received is not None:
+        return signal.Signals(sit.signals.received).name
+    return None
 
 
 def _allocator(cfg: DqnTrainConfig):

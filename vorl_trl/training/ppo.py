@@ -255,11 +255,7 @@ def collect(cfg: TrainConfig, actor, start_frames: int):
 
 def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     """Run PPO; writes run_dir/{checkpoints/last.pt, metrics.json, tb/}. Returns the summary."""
-    cfg.validate()
-    run_dir = Path(run_dir)
-    if cfg.threads:
-        _set_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
+    run_dir = start_run(cfg, run_dir)
     N, p = cfg.env.robots, cfg.ppo
     minibatch = min(p.minibatch_size, cfg.collector.frames_per_batch)
 
@@ -271,7 +267,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     if frames >= cfg.collector.total_frames:
         return {"frames": frames, "iteration": iteration, "note": "nothing to do"}
 
-    writer = _writer(run_dir, purge_step=frames + 1 if frames else None) if cfg.logger.tensorboard else None
+    writer = open_writer(cfg.logger.tensorboard, run_dir, frames)
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     saved = ckpt_path.is_file()
     bar = tqdm(total=cfg.collector.total_frames, initial=frames, unit="frame", unit_scale=True,
@@ -568,12 +564,24 @@ def _next_multiple(frames: int, every: int) -> int:
     return (frames // every + 1) * every if every > 0 else 1 << 62
 
 
-def _writer(run_dir: Path, purge_step: int | None = None):
-    """TensorBoard writer of run_dir/tb; purge_step (a resumed run: the step after its
-    checkpoint's) drops the points the interrupted run logged after that checkpoint."""
+def start_run(cfg, run_dir: str | Path) -> Path:
+    """The start of a training sitting (PPO and DQN alike): `cfg` validated, the threads set
+    and torch's global generator seeded by `cfg.seed`. Returns run_dir as a Path."""
+    cfg.validate()
+    if cfg.threads:
+        _set_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    return Path(run_dir)
+
+
+def open_writer(enabled: bool, run_dir: Path, step: int):
+    """TensorBoard writer of run_dir/tb, None unless `enabled`. A resumed run (`step` > 0: its
+    checkpoint's step) drops the points the interrupted run logged after that checkpoint."""
+    if not enabled:
+        return None
     from torch.utils.tensorboard import SummaryWriter
 
-    return SummaryWriter(log_dir=str(run_dir / "tb"), purge_step=purge_step)
+    return SummaryWriter(log_dir=str(run_dir / "tb"), purge_step=step + 1 if step else None)
 
 
 class TrainingDiverged(RuntimeError):

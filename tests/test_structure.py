@@ -1,0 +1,71 @@
+"""The package's shape: no function (or method, nested ones too) longer than 100 lines, counted
+from its `def` line to its last line, docstring and comments included."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import vorl_trl
+
+ROOT = Path(vorl_trl.__file__).resolve().parent
+MAX_LINES = 100
+
+# Functions being split right now in other work streams (issue 14's parts 2 and 4): skipped
+# until those branches are merged, then this set is emptied (the lead). Names: module.function.
+BEING_SPLIT = {
+    "env.comm_kernels._channel_kernel",
+    "execution.icbs_kernels.solve_world",
+    "execution.icbs_kernels.astar_joint",
+}
+
+
+def long_functions(root: Path = ROOT, limit: int = MAX_LINES) -> dict[str, int]:
+    """"module.qualname" -> lines, of every function in the .py files below `root` longer than
+    `limit` lines (module names relative to `root`, qualname with its classes and outer
+    functions: "env.world.World.step")."""
+    found: dict[str, int] = {}
+    for path in sorted(root.rglob("*.py")):
+        module = ".".join(path.relative_to(root).with_suffix("").parts)
+        _visit(ast.parse(path.read_text(), str(path)), f"{module}.", limit, found)
+    return found
+
+
+def _visit(node: ast.AST, prefix: str, limit: int, found: dict[str, int]) -> None:
+    for child in ast.iter_child_nodes(node):
+        if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            lines = child.end_lineno - child.lineno + 1
+            if lines > limit:
+                found[prefix + child.name] = lines
+            _visit(child, f"{prefix}{child.name}.", limit, found)
+        elif isinstance(child, ast.ClassDef):
+            _visit(child, f"{prefix}{child.name}.", limit, found)
+        else:
+            _visit(child, prefix, limit, found)
+
+
+def test_no_function_over_100_lines():
+    found = {name: n for name, n in long_functions().items() if name not in BEING_SPLIT}
+    assert not found, f"functions over {MAX_LINES} lines (split them into named helpers): {found}"
+
+
+def test_being_split__names_functions_that_exist():
+    """A name in BEING_SPLIT that is no function any more (renamed, or split and merged) is to
+    be removed from the set, so that it cannot hide a new long function of that name."""
+    every = long_functions(limit=0)
+    assert not BEING_SPLIT - every.keys(), BEING_SPLIT - every.keys()
+
+
+def test_long_functions__finds_functions_methods_and_nested_ones(tmp_path):
+    body = "".join(f"    x{i} = {i}\n" for i in range(100))  # def line + 100 = 101 lines
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "mod.py").write_text(
+        f"def long():\n{body}\n"
+        f"def short():\n    return 1\n\n"
+        f"class C:\n    @staticmethod\n    def method():\n{body.replace('    ', '        ')}\n"
+        f"def outer():\n    def inner():\n{body.replace('    ', '        ')}\n    return inner\n"
+    )  # fmt: skip
+    found = long_functions(tmp_path)
+    assert found == {"sub.mod.long": 101, "sub.mod.C.method": 101, "sub.mod.outer": 104,
+                     "sub.mod.outer.inner": 101}  # fmt: skip
+    assert long_functions(tmp_path, limit=101) == {"sub.mod.outer": 104}
