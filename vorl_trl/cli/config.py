@@ -201,6 +201,15 @@ def explain_config_error(err: BaseException) -> str | None:
     return None
 
 
+def typed_config(cfg: DictConfig, what: str = ""):
+    """The config's dataclass object (`OmegaConf.to_object`); a wrong value or key fails with a
+    ConfigError of one line (`what` before it)."""
+    try:
+        return OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as err:
+        raise ConfigError(what + (explain_config_error(err) or str(err).splitlines()[0])) from None
+
+
 def precheck(
     conf_dir: str,
     config_name: str,

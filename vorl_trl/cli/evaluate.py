@@ -28,7 +28,6 @@ from hydra import compose
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import DictConfig, OmegaConf, open_dict
-from omegaconf.errors import OmegaConfBaseException
 
 from vorl_trl import __version__
 from vorl_trl.cli import rundir
@@ -39,6 +38,7 @@ from vorl_trl.cli.config import (
     is_config_group,
     precheck,
     register_configs,
+    typed_config,
 )
 from vorl_trl.env.threads import evaluation_threads
 from vorl_trl.errors import ConfigError
@@ -64,13 +64,6 @@ register_configs()
 def _fail(message: str) -> None:
     print(f"{PROG}: error: {message}", file=sys.stderr)
     sys.exit(2)
-
-
-def _typed(cfg: DictConfig, what: str = "") -> EvalConfig:
-    try:
-        return OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as err:
-        raise ConfigError(what + (explain_config_error(err) or str(err).splitlines()[0])) from None
 
 
 def _apply_values_fn():
@@ -119,7 +112,7 @@ def compose_settings(
             raise ConfigError(
                 what + (explain_config_error(err) or str(err).splitlines()[0])
             ) from None
-        cfgs.append(apply_scale(_typed(composed, what), exp.scale))
+        cfgs.append(apply_scale(typed_config(composed, what), exp.scale))
         record_map_size(composed, cfgs[-1].env)
         texts.append(OmegaConf.to_yaml(composed, resolve=True))
     return specs, cfgs, texts
@@ -166,7 +159,7 @@ _prepared: list[tuple] = []  # and its (specs, cfgs, texts, (names, built)), reu
 def _validate(cfg: DictConfig, overrides: list[str]) -> None:
     """Everything that can fail on bad input, before Hydra makes a run dir: the typed config,
     every setting of a preset, their executors and allocators built (checkpoints read)."""
-    typed = _typed(cfg)
+    typed = typed_config(cfg)
     typed.validate()
     specs, cfgs, texts = _settings(typed, overrides)
     checked = preflight(specs, cfgs)
@@ -188,7 +181,7 @@ def _run(cfg: DictConfig) -> None:
         _prepared.clear()  # its executors are handed over to this run
     else:
         try:
-            typed = _typed(cfg)
+            typed = typed_config(cfg)
             typed.validate()
             specs, cfgs, texts = _settings(typed, list(HydraConfig.get().overrides.task))
         except ConfigError as err:

@@ -18,15 +18,14 @@ import hydra
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
 from vorl_trl.cli import rundir
 from vorl_trl.cli.config import (
     CONF_PATH,
-    explain_config_error,
     handle_version,
     precheck,
     register_configs,
+    typed_config,
 )
 from vorl_trl.env.threads import evaluation_threads
 from vorl_trl.errors import ConfigError
@@ -75,9 +74,7 @@ def _fail(message: str) -> None:
 
 def _typed(cfg: DictConfig) -> PretrainGateConfig:
     try:
-        return OmegaConf.to_object(cfg).validate()
-    except OmegaConfBaseException as err:
-        _fail(explain_config_error(err) or str(err).splitlines()[0])
+        return typed_config(cfg).validate()
     except ConfigError as err:
         _fail(str(err))
 

@@ -24,24 +24,13 @@ from vorl_trl.cli import early_threads, running_command  # noqa: E402  (sets no 
 if running_command() == "vorl-train":  # the command, not an import
     early_threads(sys.argv[1:])
 
-from pathlib import Path  # noqa: E402
-
 import hydra  # noqa: E402
 from hydra.core.config_store import ConfigStore  # noqa: E402
-from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-from omegaconf.errors import OmegaConfBaseException  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
 
 from vorl_trl import __version__  # noqa: E402
-from vorl_trl.cli import rundir  # noqa: E402
-from vorl_trl.cli.config import (  # noqa: E402
-    CONF_PATH,
-    explain_config_error,
-    handle_version,
-    precheck,
-    register_configs,
-)
-from vorl_trl.errors import ConfigError  # noqa: E402
+from vorl_trl.cli import trainer  # noqa: E402
+from vorl_trl.cli.config import CONF_PATH, register_configs, typed_config  # noqa: E402
 from vorl_trl.training.config import TrainConfig, check_resume, resume_checkpoint  # noqa: E402
 
 PROG = "vorl-train"
@@ -59,8 +48,7 @@ register_train_configs()
 
 
 def _fail(message: str) -> None:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    sys.exit(2)
+    trainer.fail(PROG, message)
 
 
 @hydra.main(config_path=CONF_PATH, config_name="train", version_base="1.3")
@@ -70,12 +58,7 @@ def _run(cfg: DictConfig) -> None:
         train,
     )
 
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        typed = _typed(cfg)
-    except ConfigError as err:
-        _fail(str(err))
-    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    typed, out_dir = trainer.start_job(PROG, cfg, _typed)
     try:
         summary = train(typed, out_dir)
     except TrainingDiverged as err:
@@ -97,10 +80,7 @@ def _run(cfg: DictConfig) -> None:
 
 def _typed(cfg: DictConfig) -> TrainConfig:
     """The typed, validated config (the resume checkpoint read and checked); ConfigError."""
-    try:
-        typed = OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as err:
-        raise ConfigError(explain_config_error(err) or str(err).splitlines()[0]) from None
+    typed = typed_config(cfg)
     typed.validate()
     if typed.resume is not None:
         check_resume(typed)
@@ -108,44 +88,8 @@ def _typed(cfg: DictConfig) -> TrainConfig:
     return typed
 
 
-_checked: list[TrainConfig] = []
-
-
-def _validate(cfg: DictConfig, overrides: list[str]) -> None:
-    _checked.append(_typed(cfg))
-
-
-def claim_dir(argv: list[str]) -> list[str]:
-    """The command line with its run (or sweep) dir pinned and claimed (`vorl_trl.cli.rundir`):
-    a resumed run defaults to the checkpoint's own run dir; a dir holding a checkpoint is
-    refused unless resume= or overwrite=true."""
-    typed = _checked[0] if _checked else None
-    if typed is None or rundir.no_run(argv):
-        return argv
-    multirun = rundir.is_multirun(argv)
-    if (
-        typed.resume is not None
-        and not multirun
-        and rundir.override_value(argv, "hydra.run.dir") is None
-    ):
-        ckpt = Path(typed.resume)
-        if ckpt.parent.name == "checkpoints":
-            argv = [*argv, f"hydra.run.dir={ckpt.parent.parent}"]
-    hint = "give resume={dir} to continue it or overwrite=true to start afresh"
-    allow = typed.overwrite or typed.resume is not None
-    return rundir.claim_pinned(
-        CONF_PATH, "train", argv, ("checkpoints/last.pt", "metrics.json"), allow, hint
-    )
-
-
 def main() -> None:
-    argv = sys.argv[1:]
-    handle_version(PROG, argv)
-    _checked.clear()
-    message = precheck(CONF_PATH, "train", argv, _validate)
-    if message:
-        _fail(message)
-    rundir.run_claimed(_fail, claim_dir, _run)
+    trainer.main(PROG, "train", _typed, _run)
 
 
 if __name__ == "__main__":

@@ -21,23 +21,13 @@ from vorl_trl.cli import early_threads, running_command
 if running_command() == "vorl-train-dhc":
     early_threads(sys.argv[1:])
 
-from pathlib import Path  # noqa: E402
-
 import hydra  # noqa: E402
 from hydra.core.config_store import ConfigStore  # noqa: E402
-from hydra.core.hydra_config import HydraConfig  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-from omegaconf.errors import OmegaConfBaseException  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
 
 from vorl_trl import __version__  # noqa: E402
-from vorl_trl.cli import rundir  # noqa: E402
-from vorl_trl.cli.config import (  # noqa: E402
-    CONF_PATH,
-    explain_config_error,
-    handle_version,
-    precheck,
-    register_configs,
-)
+from vorl_trl.cli import trainer  # noqa: E402
+from vorl_trl.cli.config import CONF_PATH, register_configs, typed_config  # noqa: E402
 from vorl_trl.errors import ConfigError  # noqa: E402
 from vorl_trl.training.config import resume_checkpoint  # noqa: E402
 from vorl_trl.training.dqn_config import DqnTrainConfig  # noqa: E402
@@ -50,15 +40,11 @@ ConfigStore.instance().store(name="dqn_train_schema", node=DqnTrainConfig)
 
 
 def _fail(message: str) -> None:
-    print(f"{PROG}: error: {message}", file=sys.stderr)
-    sys.exit(2)
+    trainer.fail(PROG, message)
 
 
 def _typed(cfg: DictConfig) -> DqnTrainConfig:
-    try:
-        typed = OmegaConf.to_object(cfg)
-    except OmegaConfBaseException as err:
-        raise ConfigError(explain_config_error(err) or str(err).splitlines()[0]) from None
+    typed = typed_config(cfg)
     typed.validate()
     if typed.resume is not None:
         typed.resume = str(resume_checkpoint(typed.resume))
@@ -79,12 +65,7 @@ def _typed(cfg: DictConfig) -> DqnTrainConfig:
 def _run(cfg: DictConfig) -> None:
     from vorl_trl.training.dqn import train
 
-    out_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        typed = _typed(cfg)
-    except ConfigError as err:
-        _fail(str(err))
-    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    typed, out_dir = trainer.start_job(PROG, cfg, _typed)
     summary = train(typed, out_dir)
     last = summary.get("last", {})
     log.info(f"{PROG} {__version__}: algo={typed.algo} frames={summary['frames']} "
@@ -98,35 +79,8 @@ def _run(cfg: DictConfig) -> None:
         sys.exit(code)
 
 
-_checked: list[DqnTrainConfig] = []
-
-
-def _validate(cfg: DictConfig, overrides: list[str]) -> None:
-    _checked.append(_typed(cfg))
-
-
-def claim_dir(argv: list[str]) -> list[str]:
-    """Pin and claim the run dir (a resumed run defaults to its checkpoint's run dir)."""
-    typed = _checked[0] if _checked else None
-    if typed is None or rundir.no_run(argv):
-        return argv
-    if typed.resume is not None and not rundir.is_multirun(argv) and rundir.override_value(argv, "hydra.run.dir") is None:
-        ckpt = Path(typed.resume)
-        if ckpt.parent.name == "checkpoints":
-            argv = [*argv, f"hydra.run.dir={ckpt.parent.parent}"]
-    hint = "give resume={dir} to continue it or overwrite=true to start afresh"
-    return rundir.claim_pinned(CONF_PATH, "train_dhc", argv, ("checkpoints/last.pt", "metrics.json"),
-                               typed.overwrite or typed.resume is not None, hint)  # fmt: skip
-
-
 def main() -> None:
-    argv = sys.argv[1:]
-    handle_version(PROG, argv)
-    _checked.clear()
-    message = precheck(CONF_PATH, "train_dhc", argv, _validate)
-    if message:
-        _fail(message)
-    rundir.run_claimed(_fail, claim_dir, _run)
+    trainer.main(PROG, "train_dhc", _typed, _run)
 
 
 if __name__ == "__main__":
