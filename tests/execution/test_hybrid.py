@@ -137,10 +137,7 @@ def test_rule__planner_with_reactive_fallback():
     assert ((branch == PLANNER) | (branch == REACTIVE)).all() and (branch == PLANNER).any()
     # robot 0's goal is walled off (no path: the reactive branch, here a policy that stays),
     # robot 1's is the cell to its right (the planner moves it right)
-    world = hand_world(["..#..", "....."], [(0, 0), (1, 0)], [(0, 4), (1, 1)])
-    world.static[0, 1, 2] = True  # the wall is real: nobody sees through it
-    world.known[0, 1, 2] = 2
-    world.refresh()
+    world = hand_world(["..#..", "..#.."], [(0, 0), (1, 0)], [(0, 4), (1, 1)])
     rule = RuleExecutor(RuleExecutorConfig(), Stay(0))
     rule.reset(world)
     out = rule.act(world)
