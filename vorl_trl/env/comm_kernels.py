@@ -10,6 +10,8 @@ received, then the cell).
 
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba
 import numpy as np
 import torch
@@ -34,187 +36,350 @@ def keyed_uniform7(k0, k1, k2, k3, k4, k5, k6):
 
 
 @numba.njit(cache=True, inline="always")
-def _push(queue, qhead, qlen, b, i, cell, HW):
-    queue[b, i, (qhead[b, i] + qlen[b, i]) % HW] = cell
-    qlen[b, i] += 1
+def _push(queue, qhead, qlen, i, cell, HW):
+    """Append cell to robot i's outbox ring (queue [N, HW], qhead / qlen [N] of one world)."""
+    queue[i, (qhead[i] + qlen[i]) % HW] = cell
+    qlen[i] += 1
 
 
-def _channel_kernel(
-    maps, stamp, rank, team_seen, known, robot_pos, goals, fidelity, stepped, t, world_id,
-    episode, seed, purpose, radius, rng, delay, loss, relay, bandwidth, resync, mate_pos, mate_goal,
-    mate_fid, mate_time, counts, slot_time, slot_deliver, slot_pos, slot_goal, slot_fid,
-    slot_val, slot_stamp, slot_cell, slot_len, queue, qhead, qlen, best, touched, fresh, near,
-    ok, stack,
-):  # fmt: skip
-    """One channel step of every world b with stepped[b]. Shapes as in CommState (numba
-    lists); known [B, H, W] the world's map; rng < 0: unlimited range; bandwidth < 0: all;
-    scratch: best [B, HW] int32 all -1 (left so: a received cell's value before the step), touched / fresh [B, HW] int32, near / ok
-    [B, N, N] bool, stack [B, N] int64."""
-    B, N, HW = maps.shape
-    H, W = known.shape[1], known.shape[2]
-    S = slot_time.shape[0]
+# Channel kernel's arguments, packed by name (numba types a namedtuple of arrays field by field;
+# the layout of each field is CommState's, see comm.py).
+ChanState = namedtuple(
+    "ChanState",
+    "maps stamp rank team_seen queue qhead qlen mate_pos mate_goal mate_fid mate_time counts",
+)
+# The world's side: known [B, H, W] the world's map, robot_pos / goals [B, N, 2], fidelity
+# [B, N], stepped / t / world_id / episode [B]; hops [B, N, N] int32 the BFS hop distances
+# between the robots (comm.range_metric=hops; else an unused [1, 1, 1]).
+ChanWorld = namedtuple("ChanWorld", "known robot_pos goals fidelity stepped t world_id episode hops")
+# rng < 0: unlimited range; hops: range read from ChanWorld.hops; bandwidth < 0: all
+ChanParams = namedtuple(
+    "ChanParams", "seed purpose radius rng hops delay loss relay bandwidth resync"
+)
+# The message slots (CommState.slot_*): a sender's message is a list of slot_len cells
+# (cell, val, stamp), or, with len -1, a snapshot of the whole map (val, stamp per cell).
+Slots = namedtuple("Slots", "time deliver pos goal fid val stamp cell len")
+# Per-world workspace (no allocation inside the parallel loop): best [B, HW] int32 all -1
+# between steps (a received cell's value before the step), touched / fresh [B, max(HW, N)]
+# int32, near / ok [B, N, N] bool, stack [B, N] int64, before [B, HW] int8.
+ChanWork = namedtuple("ChanWork", "best touched fresh near ok stack before")
+
+
+def _channel_kernel(s, w, p, slots, work):
+    """One channel step of every world b with w.stepped[b], in place: s a ChanState of the
+    CommState arrays, w a ChanWorld, p ChanParams, slots Slots, work ChanWork."""
+    B = s.maps.shape[0]
+    S = slots.time.shape[0]
     for b in numba.prange(B):
-        if not stepped[b]:
+        if not w.stepped[b]:
             continue
-        tb = t[b]
-        # 1. own sensing (window cells in flat order: the queue stays sorted)
-        for i in range(N):
-            r0 = robot_pos[b, i, 0]
-            c0 = robot_pos[b, i, 1]
-            for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
-                for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
-                    cell = r * W + c
-                    v = known[b, r, c]
-                    m = maps[b, i, cell]
-                    if m == 0:
-                        counts[b, 4] += 1
-                        if team_seen[b, cell]:
-                            counts[b, 3] += 1
-                    if m != v:
-                        maps[b, i, cell] = v
-                        if rank[b, i, cell] < 0:
-                            rank[b, i, cell] = 3 * tb
-                            _push(queue, qhead, qlen, b, i, cell, HW)
-                    stamp[b, i, cell] = tb
-            if resync > 0 and tb % resync == 0:  # the whole map again, in flat order
-                for cell in range(HW):
-                    if maps[b, i, cell] != 0 and rank[b, i, cell] < 0:
-                        rank[b, i, cell] = 3 * tb + 1
-                        _push(queue, qhead, qlen, b, i, cell, HW)
-        for i in range(N):
-            r0 = robot_pos[b, i, 0]
-            c0 = robot_pos[b, i, 1]
-            for r in range(max(r0 - radius, 0), min(r0 + radius + 1, H)):
-                for c in range(max(c0 - radius, 0), min(c0 + radius + 1, W)):
-                    team_seen[b, r * W + c] = True
+        tb = w.t[b]
+        # a resync step with unlimited bandwidth sends every known cell: a snapshot of the map
+        # instead of a list, the same message (every queued cell is a known one)
+        snapshot = p.resync > 0 and tb % p.resync == 0 and p.bandwidth < 0
+        _sense_own(s, w, p, b, tb, snapshot)
+        sl = tb % S
+        _send(s, w, p, slots, b, sl, tb, snapshot)
+        _links(s, w, p, slots, work, b, sl, tb)
+        g = (tb - p.delay) % S  # arrivals: the messages sent at t - delay
+        if tb >= p.delay and slots.time[g, b] == tb - p.delay:
+            _arrive(s, slots, work, b, g, tb)
 
-        # 2. send: the oldest queued cells (all, or `bandwidth` of them)
-        s = tb % S
-        for i in range(N):
-            n = qlen[b, i] if bandwidth < 0 else min(bandwidth, qlen[b, i])
-            for e in range(n):
-                cell = queue[b, i, qhead[b, i]]
-                qhead[b, i] = (qhead[b, i] + 1) % HW
-                slot_cell[s, b, i, e] = cell
-                slot_val[s, b, i, e] = maps[b, i, cell]
-                slot_stamp[s, b, i, e] = stamp[b, i, cell]
-                rank[b, i, cell] = -1
-            qlen[b, i] -= n
-            slot_len[s, b, i] = n
-            counts[b, 2] += n
-            slot_pos[s, b, i, 0] = robot_pos[b, i, 0]
-            slot_pos[s, b, i, 1] = robot_pos[b, i, 1]
-            slot_goal[s, b, i, 0] = goals[b, i, 0]
-            slot_goal[s, b, i, 1] = goals[b, i, 1]
-            slot_fid[s, b, i] = fidelity[b, i]
-        slot_time[s, b] = tb
 
-        # 3. links: range, keyed loss, relay closure
-        for i in range(N):
-            for j in range(N):
-                inr = i != j
-                if inr and rng >= 0:
-                    dr = abs(robot_pos[b, i, 0] - robot_pos[b, j, 0])
-                    dc = abs(robot_pos[b, i, 1] - robot_pos[b, j, 1])
-                    inr = max(dr, dc) <= rng
-                near[b, i, j] = inr
-                ok[b, i, j] = inr and (
-                    keyed_uniform7(seed, world_id[b], episode[b], tb, i, j, purpose)
-                    >= np.float32(loss)
-                )
-        for i in range(N):
-            for j in range(N):
-                slot_deliver[s, b, i, j] = ok[b, i, j]
-        if relay:
-            for g in range(2):  # g = 0: over the in-range links, g = 1: over the kept ones
-                adj = near if g == 0 else ok
-                for i in range(N):
-                    seen = stack[b]  # reuse: 0 unseen, 1 seen
-                    for j in range(N):
-                        seen[j] = 0
-                    # iterative DFS from i's neighbours
-                    frontier = fresh[b]
-                    top = 0
-                    for j in range(N):
-                        if adj[b, i, j] and seen[j] == 0:
-                            seen[j] = 1
-                            frontier[top] = j
-                            top += 1
-                    while top > 0:
-                        top -= 1
-                        k = frontier[top]
-                        for j in range(N):
-                            if adj[b, k, j] and seen[j] == 0:
-                                seen[j] = 1
-                                frontier[top] = j
-                                top += 1
-                    for j in range(N):
-                        hit = seen[j] == 1 and j != i
-                        if g == 0:
-                            if hit:
-                                counts[b, 0] += 1
-                                counts[b, 1] += 1  # lost unless delivered: undone at g = 1
-                        else:
-                            slot_deliver[s, b, i, j] = hit
-                            if hit:
-                                counts[b, 1] -= 1
+# The helpers bind the arrays they use to locals first (views of world b where they can):
+# numba reference-counts each array it takes out of a namedtuple, so reading `s.maps[...]`
+# inside a loop costs a pair of atomic operations per iteration.
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sense_own(s, w, p, b, tb, snapshot):
+    """1. Each robot writes its window (flat order: the queue stays sorted), stamp t; changed
+    cells join the outbox (rank 3t); counts redundant and own new cells. On a resync step the
+    whole map joins it again (rank 3t + 1; a snapshot needs no queue)."""
+    N, HW = s.maps.shape[1], s.maps.shape[2]
+    known, pos, radius = w.known[b], w.robot_pos[b], p.radius
+    maps, stamp, rank, seen, counts = s.maps[b], s.stamp[b], s.rank[b], s.team_seen[b], s.counts[b]
+    queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
+    H, W = known.shape
+    resync = p.resync > 0 and tb % p.resync == 0 and not snapshot
+    for i in range(N):
+        for r in range(max(pos[i, 0] - radius, 0), min(pos[i, 0] + radius + 1, H)):
+            for c in range(max(pos[i, 1] - radius, 0), min(pos[i, 1] + radius + 1, W)):
+                cell = r * W + c
+                v = known[r, c]
+                m = maps[i, cell]
+                if m == 0:
+                    counts[4] += 1
+                    if seen[cell]:
+                        counts[3] += 1
+                if m != v:
+                    maps[i, cell] = v
+                    if rank[i, cell] < 0:
+                        rank[i, cell] = 3 * tb
+                        _push(queue, qhead, qlen, i, cell, HW)
+                stamp[i, cell] = tb
+        if resync:  # in flat order
+            for cell in range(HW):
+                if maps[i, cell] != 0 and rank[i, cell] < 0:
+                    rank[i, cell] = 3 * tb + 1
+                    _push(queue, qhead, qlen, i, cell, HW)
+    for i in range(N):
+        for r in range(max(pos[i, 0] - radius, 0), min(pos[i, 0] + radius + 1, H)):
+            for c in range(max(pos[i, 1] - radius, 0), min(pos[i, 1] + radius + 1, W)):
+                seen[r * W + c] = True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _send(s, w, p, slots, b, sl, tb, snapshot):
+    """2. Each robot's message into slot sl: its header and the oldest queued cells (all, or
+    `bandwidth` of them), which leave the queue; a snapshot of its map on a snapshot step."""
+    N, HW = s.maps.shape[1], s.maps.shape[2]
+    maps, stamp, rank = s.maps[b], s.stamp[b], s.rank[b]
+    queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
+    cells, vals, stamps = slots.cell[sl, b], slots.val[sl, b], slots.stamp[sl, b]
+    for i in range(N):
+        if snapshot:
+            n = _send_snapshot(maps[i], stamp[i], rank[i], queue[i], qhead[i], qlen[i], vals[i],
+                               stamps[i])  # fmt: skip
+            qhead[i] = 0
+            qlen[i] = 0
+            slots.len[sl, b, i] = -1
         else:
-            for i in range(N):
-                for j in range(N):
-                    if near[b, i, j]:
-                        counts[b, 0] += 1
-                        if not ok[b, i, j]:
-                            counts[b, 1] += 1
+            n = qlen[i] if p.bandwidth < 0 else min(p.bandwidth, qlen[i])
+            for e in range(n):
+                cell = queue[i, qhead[i]]
+                qhead[i] = (qhead[i] + 1) % HW
+                cells[i, e] = cell
+                vals[i, e] = maps[i, cell]
+                stamps[i, e] = stamp[i, cell]
+                rank[i, cell] = -1
+            qlen[i] -= n
+            slots.len[sl, b, i] = n
+        s.counts[b, 2] += n
+        slots.pos[sl, b, i, 0] = w.robot_pos[b, i, 0]
+        slots.pos[sl, b, i, 1] = w.robot_pos[b, i, 1]
+        slots.goal[sl, b, i, 0] = w.goals[b, i, 0]
+        slots.goal[sl, b, i, 1] = w.goals[b, i, 1]
+        slots.fid[sl, b, i] = w.fidelity[b, i]
+    slots.time[sl, b] = tb
 
-        # 4. arrivals: the messages sent at t - delay
-        g = (tb - delay) % S
-        send = slot_time[g, b]
-        if tb < delay or send != tb - delay:
-            continue
+
+@numba.njit(cache=True, nogil=True)
+def _send_snapshot(maps, stamp, rank, queue, qhead, qlen, val, out):
+    """One robot's whole map [HW] as message: val, and out the stamp (-1 where unknown); its
+    queued cells leave the outbox (every queued cell is a known one, so in the message; the
+    caller empties the ring). Returns the cells sent. Widened to int32 so that LLVM
+    vectorizes the pass."""
+    HW = maps.shape[0]
+    for e in range(qlen):
+        rank[queue[(qhead + e) % HW]] = -1
+    n = 0
+    for cell in range(HW):
+        v = np.int32(maps[cell])
+        val[cell] = np.int8(v)
+        known = np.int32(v != 0)
+        out[cell] = np.int16(np.int32(stamp[cell]) * known - (1 - known))
+        n += known
+    return n
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _links(s, w, p, slots, work, b, sl, tb):
+    """3. Who hears whom: near[b, i, j] in range (Chebyshev, or BFS hops), ok[b, i, j] in range
+    and not lost (keyed draw); with relay, over chains of such links (`_relay`). Counts the
+    messages sent and lost."""
+    N = s.maps.shape[1]
+    near, ok, pos, hops, counts = work.near[b], work.ok[b], w.robot_pos[b], w.hops, s.counts[b]
+    deliver = slots.deliver[sl, b]
+    for i in range(N):
         for j in range(N):
-            # newest stamp wins, in any order (equal stamps carry equal values); a cell's value
-            # before this phase is kept at its first change, to tell which cells changed
-            nt = 0
-            for i in range(N):
-                if not slot_deliver[g, b, i, j]:
-                    continue
-                for e in range(slot_len[g, b, i]):
-                    cell = slot_cell[g, b, i, e]
-                    st_ = slot_stamp[g, b, i, e]
-                    if st_ > stamp[b, j, cell]:
-                        if best[b, cell] < 0:
-                            best[b, cell] = maps[b, j, cell]  # the value before
-                            touched[b, nt] = cell
-                            nt += 1
-                        maps[b, j, cell] = slot_val[g, b, i, e]
-                        stamp[b, j, cell] = st_
-                if send > mate_time[b, j, i]:
-                    mate_pos[b, j, i, 0] = slot_pos[g, b, i, 0]
-                    mate_pos[b, j, i, 1] = slot_pos[g, b, i, 1]
-                    mate_goal[b, j, i, 0] = slot_goal[g, b, i, 0]
-                    mate_goal[b, j, i, 1] = slot_goal[g, b, i, 1]
-                    mate_fid[b, j, i] = slot_fid[g, b, i]
-                    mate_time[b, j, i] = send
-            nq = 0
-            for k in range(nt):
-                cell = touched[b, k]
-                if maps[b, j, cell] != best[b, cell] and rank[b, j, cell] < 0:
-                    rank[b, j, cell] = 3 * tb + 2
-                    fresh[b, nq] = cell
-                    nq += 1
-                best[b, cell] = -1
-            if nq > 0:
-                order = fresh[b, :nq]
-                order.sort()  # in place: no allocation inside the parallel loop
-                for k in range(nq):
-                    _push(queue, qhead, qlen, b, j, order[k], HW)
+            inr = i != j
+            if inr and p.rng >= 0:
+                if p.hops:
+                    inr = hops[b, i, j] <= p.rng
+                else:
+                    inr = max(abs(pos[i, 0] - pos[j, 0]), abs(pos[i, 1] - pos[j, 1])) <= p.rng
+            near[i, j] = inr
+            ok[i, j] = inr and (
+                keyed_uniform7(p.seed, w.world_id[b], w.episode[b], tb, i, j, p.purpose)
+                >= np.float32(p.loss)
+            )
+            deliver[i, j] = ok[i, j]
+    if p.relay:
+        _relay(near, ok, deliver, counts, work.stack[b], work.fresh[b])
+        return
+    for i in range(N):
+        for j in range(N):
+            if near[i, j]:
+                counts[0] += 1
+                if not ok[i, j]:
+                    counts[1] += 1
 
 
-channel_kernel = _dispatch(_channel_kernel, _by_worlds)
+@numba.njit(cache=True, nogil=True, inline="always")
+def _relay(near, ok, deliver, counts, seen, frontier):
+    """Relay (one world's [N, N] arrays): i reaches j over any chain of in-range links (counted
+    as sent) and of kept ones (delivered; the rest counted as lost). An iterative DFS from
+    each robot; seen [N], frontier [>= N] work space."""
+    N = near.shape[0]
+    for g in range(2):  # g = 0: over the in-range links, g = 1: over the kept ones
+        adj = near if g == 0 else ok
+        for i in range(N):
+            for j in range(N):
+                seen[j] = 0
+            top = 0
+            for j in range(N):
+                if adj[i, j] and seen[j] == 0:
+                    seen[j] = 1
+                    frontier[top] = j
+                    top += 1
+            while top > 0:
+                top -= 1
+                k = frontier[top]
+                for j in range(N):
+                    if adj[k, j] and seen[j] == 0:
+                        seen[j] = 1
+                        frontier[top] = j
+                        top += 1
+            for j in range(N):
+                hit = seen[j] == 1 and j != i
+                if g == 0:
+                    if hit:
+                        counts[0] += 1
+                        counts[1] += 1  # lost unless delivered: undone at g = 1
+                else:
+                    deliver[i, j] = hit
+                    if hit:
+                        counts[1] -= 1
 
 
-def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scratch: dict) -> None:
-    """Run `_channel_kernel` on the state tensors (CPU) in place."""
+@numba.njit(cache=True, nogil=True, inline="always")
+def _arrive(s, slots, work, b, g, tb):
+    """4. The messages of slot g reach their receivers: newest stamp wins, in any order (equal
+    stamps carry equal values); cells whose value changed join the receiver's outbox in flat
+    order (rank 3t + 2); the senders' header is kept when newer."""
+    N = s.maps.shape[1]
+    send = slots.time[g, b]
+    deliver, lens = slots.deliver[g, b], slots.len[g, b]
+    for j in range(N):
+        whole = False  # a snapshot among j's messages: compare whole maps, not touched cells
+        for i in range(N):
+            if deliver[i, j] and lens[i] < 0:
+                whole = True
+        if whole:
+            _receive_maps(s, slots, work.before[b], b, g, j, tb)
+        else:
+            _receive_lists(s, slots, work, b, g, j, tb)
+        for i in range(N):
+            if deliver[i, j] and send > s.mate_time[b, j, i]:
+                s.mate_pos[b, j, i, 0] = slots.pos[g, b, i, 0]
+                s.mate_pos[b, j, i, 1] = slots.pos[g, b, i, 1]
+                s.mate_goal[b, j, i, 0] = slots.goal[g, b, i, 0]
+                s.mate_goal[b, j, i, 1] = slots.goal[g, b, i, 1]
+                s.mate_fid[b, j, i] = slots.fid[g, b, i]
+                s.mate_time[b, j, i] = send
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _receive_lists(s, slots, work, b, g, j, tb):
+    """Receiver j takes the newer cells of its list messages; a cell's value before this phase
+    is kept (best) at its first change, to tell which cells changed; those join j's outbox
+    sorted by cell."""
+    N, HW = s.maps.shape[1], s.maps.shape[2]
+    maps, stamp, rank = s.maps[b, j], s.stamp[b, j], s.rank[b, j]
+    best, touched, fresh = work.best[b], work.touched[b], work.fresh[b]
+    deliver, lens = slots.deliver[g, b], slots.len[g, b]
+    cells, vals, stamps = slots.cell[g, b], slots.val[g, b], slots.stamp[g, b]
+    nt = 0
+    for i in range(N):
+        if not deliver[i, j]:
+            continue
+        for e in range(lens[i]):
+            cell = cells[i, e]
+            if stamps[i, e] > stamp[cell]:
+                if best[cell] < 0:
+                    best[cell] = maps[cell]  # the value before
+                    touched[nt] = cell
+                    nt += 1
+                maps[cell] = vals[i, e]
+                stamp[cell] = stamps[i, e]
+    nq = 0
+    for k in range(nt):
+        cell = touched[k]
+        if maps[cell] != best[cell] and rank[cell] < 0:
+            rank[cell] = 3 * tb + 2
+            fresh[nq] = cell
+            nq += 1
+        best[cell] = -1
+    if nq > 0:
+        order = fresh[:nq]
+        order.sort()  # in place: no allocation inside the parallel loop
+        queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
+        for k in range(nq):
+            _push(queue, qhead, qlen, j, order[k], HW)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _receive_maps(s, slots, before, b, g, j, tb):
+    """Receiver j takes the newer cells of its messages, snapshots among them (dense passes);
+    changed cells (against its map before, kept in `before` [HW]) join its outbox in flat
+    order, which is the sorted order of `_receive_lists`."""
+    N, HW = s.maps.shape[1], s.maps.shape[2]
+    maps, stamp, rank = s.maps[b, j], s.stamp[b, j], s.rank[b, j]
+    deliver, lens = slots.deliver[g, b], slots.len[g, b]
+    cells, vals, stamps = slots.cell[g, b], slots.val[g, b], slots.stamp[g, b]
+    for cell in range(HW):  # (a loop: numba's slice assignment is several times slower)
+        before[cell] = maps[cell]
+    for i in range(N):
+        if not deliver[i, j]:
+            continue
+        if lens[i] < 0:
+            _merge_snapshot(maps, stamp, vals[i], stamps[i])
+            continue
+        for e in range(lens[i]):
+            cell = cells[i, e]
+            if stamps[i, e] > stamp[cell]:
+                maps[cell] = vals[i, e]
+                stamp[cell] = stamps[i, e]
+    if _mark_changed(maps, rank, before) == 0:  # before[cell]: 1 where it joins the outbox
+        return
+    queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
+    for cell in range(HW):
+        if before[cell]:
+            rank[cell] = 3 * tb + 2
+            _push(queue, qhead, qlen, j, cell, HW)
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark_changed(maps, rank, before):
+    """before [HW] (the values before) becomes 1 where maps changed and the cell is not queued
+    (rank < 0), else 0; returns their count (int32 lanes: LLVM vectorizes the pass)."""
+    n = 0
+    for cell in range(maps.shape[0]):
+        hit = np.int32(np.int32(maps[cell]) != np.int32(before[cell])) & np.int32(rank[cell] < 0)
+        before[cell] = np.int8(hit)
+        n += hit
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _merge_snapshot(maps, stamp, val, vstamp):
+    """maps / stamp [HW] take the cells of a snapshot val / vstamp [HW] that are newer (widened
+    to int32, written unconditionally: LLVM vectorizes the pass)."""
+    for cell in range(maps.shape[0]):
+        a = np.int32(vstamp[cell])
+        o = np.int32(stamp[cell])
+        stamp[cell] = np.int16(max(a, o))
+        maps[cell] = np.int8(np.int32(val[cell]) if a > o else np.int32(maps[cell]))
+
+
+channel_kernel = _dispatch(_channel_kernel, "s.maps", per_robot=False)
+
+
+def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scratch: dict,
+                 hops: torch.Tensor | None = None) -> None:  # fmt: skip
+    """Run `_channel_kernel` on the state tensors (CPU) in place; hops [B, N, N] int32 for
+    comm.range_metric=hops."""
     B, N, HW = st.maps.shape
     if not scratch or scratch["best"].shape != (B, HW):
         scratch.update(
@@ -224,22 +389,22 @@ def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scrat
             near=np.zeros((B, N, N), dtype=np.bool_),
             ok=np.zeros((B, N, N), dtype=np.bool_),
             stack=np.zeros((B, N), dtype=np.int64),
+            before=np.empty((B, HW), dtype=np.int8),
+            no_hops=np.zeros((1, 1, 1), dtype=np.int32),
         )
     seed, world_id, episode, t = keys
     n = lambda x: x.numpy()  # noqa: E731
-    channel_kernel(
-        n(st.maps), n(st.stamp), n(st.rank), n(st.team_seen), n(world.known),
-        n(world.robot_pos.contiguous()), n(world.goals.contiguous()),
-        n(st.fidelity.contiguous()), n(stepped.contiguous()), n(t), n(world_id), n(episode),
-        int(seed), LOSS_PURPOSE, int(radius), -1 if cfg.range is None else int(cfg.range),
-        int(cfg.delay), float(cfg.loss), bool(cfg.relay),
-        -1 if cfg.bandwidth is None else int(cfg.bandwidth), int(cfg.resync),
-        n(st.mate_pos), n(st.mate_goal), n(st.mate_fid), n(st.mate_time), n(st.counts),
-        n(st.slot_time), n(st.slot_deliver), n(st.slot_pos), n(st.slot_goal), n(st.slot_fid),
-        n(st.slot_val), n(st.slot_stamp), n(st.slot_cell), n(st.slot_len), n(st.queue),
-        n(st.qhead), n(st.qlen), scratch["best"], scratch["touched"], scratch["fresh"],
-        scratch["near"], scratch["ok"], scratch["stack"],
-    )  # fmt: skip
+    s = ChanState(*(n(getattr(st, k)) for k in ("maps", "stamp", "rank", "team_seen", "queue",
+                  "qhead", "qlen", "mate_pos", "mate_goal", "mate_fid", "mate_time", "counts")))  # fmt: skip
+    w = ChanWorld(n(world.known), n(world.robot_pos.contiguous()), n(world.goals.contiguous()),
+                  n(st.fidelity.contiguous()), n(stepped.contiguous()), n(t), n(world_id),
+                  n(episode), scratch["no_hops"] if hops is None else n(hops.contiguous()))  # fmt: skip
+    p = ChanParams(int(seed), LOSS_PURPOSE, int(radius), -1 if cfg.range is None else int(cfg.range),
+                   hops is not None, int(cfg.delay), float(cfg.loss), bool(cfg.relay),
+                   -1 if cfg.bandwidth is None else int(cfg.bandwidth), int(cfg.resync))  # fmt: skip
+    slots = Slots(*(n(getattr(st, "slot_" + k)) for k in Slots._fields))
+    work = ChanWork(*(scratch[k] for k in ChanWork._fields))
+    channel_kernel(s, w, p, slots, work)
 
 
 def _planes_kernel(maps, stamp, static, t, passable, free, now, frontier):
