@@ -11,15 +11,6 @@ import vorl_trl
 ROOT = Path(vorl_trl.__file__).resolve().parent
 MAX_LINES = 100
 
-# Functions being split right now in other work streams (issue 14's parts 2 and 4): skipped
-# until those branches are merged, then this set is emptied (the lead). Names: module.function.
-BEING_SPLIT = {
-    "env.comm_kernels._channel_kernel",
-    "execution.icbs_kernels.solve_world",
-    "execution.icbs_kernels.astar_joint",
-}
-
-
 def long_functions(root: Path = ROOT, limit: int = MAX_LINES) -> dict[str, int]:
     """"module.qualname" -> lines, of every function in the .py files below `root` longer than
     `limit` lines (module names relative to `root`, qualname with its classes and outer
@@ -45,15 +36,8 @@ def _visit(node: ast.AST, prefix: str, limit: int, found: dict[str, int]) -> Non
 
 
 def test_no_function_over_100_lines():
-    found = {name: n for name, n in long_functions().items() if name not in BEING_SPLIT}
+    found = long_functions()
     assert not found, f"functions over {MAX_LINES} lines (split them into named helpers): {found}"
-
-
-def test_being_split__names_functions_that_exist():
-    """A name in BEING_SPLIT that is no function any more (renamed, or split and merged) is to
-    be removed from the set, so that it cannot hide a new long function of that name."""
-    every = long_functions(limit=0)
-    assert not BEING_SPLIT - every.keys(), BEING_SPLIT - every.keys()
 
 
 def test_long_functions__finds_functions_methods_and_nested_ones(tmp_path):
