@@ -222,14 +222,14 @@ def test_stale_marks__auto_follows_the_policy_in_training_and_evaluation(tmp_pat
     from vorl_trl.execution.policy import PolicyConfig, policy_stale_marks
     from vorl_trl.training.config import TrainConfig
 
-    assert TrainConfig().validate().env.stale_marks == "blocked"  # the shipped policy's reading
+    assert TrainConfig().validate().env.stale_marks == "blocked"  # PolicyConfig() trains as the shipped weights were
     cfg = TrainConfig(policy=PolicyConfig(stale_marks="passable")).validate()
     assert cfg.env.stale_marks == "passable"
     bad = TrainConfig(policy=PolicyConfig(stale_marks="passable"))
     bad.env.stale_marks = "blocked"
     with pytest.raises(ConfigError, match="policy.stale_marks"):
         bad.validate()
-    assert policy_stale_marks() == "blocked"  # the shipped checkpoint predates the field
+    assert policy_stale_marks() == "passable"  # the shipped checkpoint reads them as free
     seen = []
     monkeypatch.setattr(eval_config, "policy_stale_marks", lambda path: seen.append(path) or "passable")
     from vorl_trl.evaluation.config import EvalConfig

@@ -63,8 +63,9 @@ class PolicyConfig:
     goal_distance: bool = True
     visited: bool = True
     # how the window reads a stale dynamic-obstacle mark (no robot sees the cell now):
-    # `blocked` as the map holds it (an obstacle), `passable` as free (issue 11; the training
-    # env's and the allocator's `env.stale_marks` follow it)
+    # `blocked` as the map holds it (an obstacle; how the shipped weights were trained),
+    # `passable` as free (how the shipped checkpoint reads them: README, issue 11); the training
+    # env's and the allocator's `env.stale_marks` follow it
     stale_marks: str = "blocked"
 
     @staticmethod
