@@ -1,6 +1,8 @@
 # vorl-eval: one setting = `runs` worlds rolled out as one batch (SPEC section 6).
-# Typed by EvalConfig (vorl_trl/evaluation/config.py); groups: env, executor, allocator, gate.
-# `+experiment=NAME` (conf/experiment/) runs every setting of a preset instead of one.
+# Typed by EvalConfig (vorl_trl/evaluation/config.py): every value (runs 100, seed 10 000,
+# record, animate, tensorboard, device, progress, resume, overwrite) is its default there, each
+# written once; `vorl-eval --cfg job` prints the composed config. Groups: env, executor,
+# allocator, gate, comm. `+experiment=NAME` (conf/experiment/) runs every setting of a preset.
 defaults:
   - eval_schema
   - env: default
@@ -11,14 +13,6 @@ defaults:
   - _self_
   - override hydra/help: vorl  # --help lists conf/'s options only
   - override hydra/job_logging: vorl  # stdout: one line per run; the job's .log: all
-
-runs: 100         # worlds of the setting, one batch
-seed: 10000       # evaluation seeds start at 10 000 (SPEC 6)
-record: 0         # episodes to save as SPEC 7 records
-animate: 0        # of those, episodes to render as GIFs too (implies record >= animate)
-tensorboard: false  # eval/<setting>/... scalars in <run dir>/tensorboard
-device: cpu
-progress: true    # tqdm bar on stderr (only when it is a terminal)
 
 hydra:
   help:

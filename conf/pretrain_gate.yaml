@@ -1,4 +1,7 @@
 # vorl-pretrain-gate: warm-start gate from self-supervised rollouts on the training distribution.
+# Typed by PretrainGateConfig (vorl_trl/training/gate_pretrain.py): the other values (reactive
+# rl, checkpoint, worlds 8, batches 2, seed 5000, output gate_warm.pt) are its defaults there,
+# each written once; `vorl-pretrain-gate --cfg job` prints the composed config.
 defaults:
   - pretrain_gate_schema
   - env: train
@@ -10,13 +13,6 @@ defaults:
 
 gate:
   features: paper   # the paper's self-supervised fit (gate_warm.pt); the vorl set's warm gate comes from vorl-probe fit=vorl
-
-reactive: rl        # rl | random
-checkpoint: null    # the rl policy; null = the shipped one
-worlds: 8           # worlds per batch (64 robots each)
-batches: 2
-seed: 5000          # disjoint from PPO training (0 ...) and evaluation (10 000 ...)
-output: gate_warm.pt
 
 hydra:
   help:

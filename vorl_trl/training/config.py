@@ -26,7 +26,7 @@ class CollectorConfig:
     `auto` joins the cluster this machine belongs to, `ray://HOST:10001` a remote one."""
 
     total_frames: int = 50_000_000
-    frames_per_batch: int = 65_536
+    frames_per_batch: int = 65_536  # 16 worlds x 64 robots x 64 steps
     num_envs: int = 16
     workers: int = 1
     backend: str = "local"

@@ -95,6 +95,7 @@ class DqnTrainConfig:
     resume: str | None = None  # a checkpoint or its run dir: continue (counters, optimizer, target net)
     overwrite: bool = False  # allow a run dir that already holds a checkpoint (replaced)
     max_wall_s: float | None = None  # stop (and checkpoint) after this many seconds of this sitting
+    # static density ~ U[0.15, 0.45] per world (SPEC 5's training range; DHC: triangular(0, .33, .5))
     env: EnvConfig = field(default_factory=lambda: EnvConfig(p_occ=0.15, p_occ_max=0.45))
     allocator: str = "greedy"  # goals from the allocator (ours; the PPO policy trains with it too)
     net: DhcNetConfig = field(default_factory=DhcNetConfig)
