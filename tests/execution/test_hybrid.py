@@ -7,7 +7,7 @@ import torch
 from hand_worlds import Stay, hand_world
 
 from vorl_trl.env import EnvConfig, NearestFrontierGoals, World
-from vorl_trl.execution.algorithm import initial_state, push, recovery_trigger
+from vorl_trl.env.goals import GoalProvider
 from vorl_trl.execution.astar import AstarExecutor
 from vorl_trl.execution.base import PLANNER, REACTIVE, RECOVERY, RandomExecutor
 from vorl_trl.execution.features import blockage, crowding, gate_features, unknown_ratio
@@ -18,7 +18,7 @@ from vorl_trl.execution.hybrid import (
     RuleExecutor,
     RuleExecutorConfig,
 )
-from vorl_trl.execution.loop import run_step
+from vorl_trl.execution.loop import advance, decide, run_step
 from vorl_trl.planning.bfs import UNREACHABLE
 
 
@@ -117,17 +117,66 @@ def test_recovery__triggers_on_a_scripted_stall():
     assert hyb.recoveries.item() >= 1
 
 
+class Alternating(GoalProvider):
+    """A scripted allocator: every robot is reassigned every step, to goals[t % 2] ([2, N, 2])
+    (through the allocator interface: `due` and `assign`)."""
+
+    def __init__(self, goals: list[list[tuple[int, int]]]):
+        super().__init__()
+        self.goals = torch.tensor(goals, dtype=torch.long)
+
+    def due(self, world: World) -> torch.Tensor:
+        return ~world.done.unsqueeze(1).expand(world.B, world.N)
+
+    def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
+        return self.goals[world.t % 2]
+
+
+def _oscillating(oscillation_from: str, steps: int = 8) -> tuple[list[list[int]], list[int]]:
+    """Robot 0 is sent to (0, 0) and (0, 7) in turn: it steps left and right, its goal distance
+    goes 0, 6, 0, ... and the gate (only a weight on goal_distance, dwell 1) flips every step,
+    while its executed branch (switch rule: the planner while it has a path) stays the planner.
+    Robot 1 is sent to (1, 7) and behind the wall in turn: its branch flips with the path
+    (planner, reactive, ...), its goal distance stays >= 0.25 and its gate state stays put.
+    Returns the branches [step][robot] and the recovery activations per robot."""
+    world = hand_world(["........", "........", "########", "?......."], [(0, 1), (1, 1)])
+    gate = GateConfig(weights=[0, 0, -40, 0, 0, 0, 0, 0], bias=6.0, dwell=1)  # paper features
+    cfg = HybridExecutorConfig(switch="rule", recovery_on=["oscillation"], oscillation_from=oscillation_from,
+                               recovery_mode="reactive", recovery_steps=20)  # fmt: skip
+    hyb = HybridExecutor(cfg, gate, Stay(0))
+    hyb.reset(world)
+    goals = Alternating([[(0, 7), (3, 4)], [(0, 0), (1, 7)]])  # hand worlds start at t = 1
+    branches = []
+    for _ in range(steps):
+        out = decide(world, goals, hyb)
+        branches.append(out.branch[0].tolist())
+        advance(world, hyb, out)
+    return branches, hyb.recoveries[0].tolist()
+
+
+def _recovering_from(branch: list[int]) -> int | None:
+    """The step from which a robot's branch is RECOVERY to the end (None: it never recovers)."""
+    if RECOVERY not in branch:
+        return None
+    first = branch.index(RECOVERY)
+    assert branch[first:] == [RECOVERY] * (len(branch) - first), branch
+    return first
+
+
 def test_recovery__triggers_on_gate_flips_not_on_branch_flips():
-    st = initial_state(1, 2, torch.zeros(8), torch.tensor(0.0), window=6, device=torch.device("cpu"))
-    ok = torch.ones(1, 2, dtype=torch.bool)
-    args = (ok, ok, ok, ("oscillation",), 6, 3, 3)
-    for t in range(3):  # robot 0: three gate flips; robot 1: three executed-branch flips
-        push(st.hist, torch.tensor([t]), "flip", torch.tensor([[True, False]]))
-        push(st.hist, torch.tensor([t]), "branch_flip", torch.tensor([[False, True]]))
-    assert recovery_trigger(st, *args, "gate").tolist() == [[True, False]]
-    assert recovery_trigger(st, *args, "branch").tolist() == [[False, True]]
-    st.recovery_left[0, 0] = 2  # already recovering: no new activation
-    assert recovery_trigger(st, *args, "gate").tolist() == [[False, False]]
+    # oscillation_from gate: robot 0's gate flips (one per step) start its recovery once
+    # three of them are in the window; robot 1's branch flips do not count
+    branches, recoveries = _oscillating("gate")
+    r0, r1 = [b[0] for b in branches], [b[1] for b in branches]
+    assert _recovering_from(r0) in (2, 3) and r0[:2] == [PLANNER] * 2
+    assert _recovering_from(r1) is None and r1[:4] == [PLANNER, REACTIVE, PLANNER, REACTIVE]
+    # one activation: its gate keeps flipping while it recovers, which starts no new one
+    assert recoveries == [1, 0]
+    # oscillation_from branch: robot 1's branch flips (steps 1, 2, 3, ...) count, not robot 0's gate
+    branches, recoveries = _oscillating("branch")
+    r0, r1 = [b[0] for b in branches], [b[1] for b in branches]
+    assert _recovering_from(r1) in (3, 4) and r1[:3] == [PLANNER, REACTIVE, PLANNER]
+    assert r0 == [PLANNER] * len(r0) and recoveries == [0, 1]
 
 
 def test_rule__planner_with_reactive_fallback():
