@@ -235,10 +235,10 @@ class MatsLpExecutor(Executor):
         m_of, agents, world_of, known, dyn_occ, robot_occ, real, goals, visited = ctx
         T = m_of.shape[0]
         S = 2 * self.cfg.obs_radius + 1
-        tree_of = np.repeat(trees, m_of[trees])  # one row per (tree, planned agent)
-        slot = np.concatenate([np.arange(m) for m in m_of[trees]]) if trees.size else tree_of
-        slot = slot.astype(np.int64)
+        m = m_of[trees]
+        tree_of = np.repeat(trees, m)  # one row per (tree, planned agent)
         R = tree_of.size
+        slot = np.arange(R, dtype=np.int64) - np.repeat(np.cumsum(m) - m, m)  # 0..m-1 per tree
         win = np.empty((R, 7, S, S), np.float32)
         gv = np.empty((R, 2), np.float32)
         mk = np.empty((R, 5), np.bool_)
