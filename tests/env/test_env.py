@@ -230,3 +230,26 @@ def test_env__group_map_and_per_agent_done_flags():
         )
     )  # fmt: skip
     assert env.world.t.tolist() == [0, 1, 1] and not out["agents", "done"].any()
+
+
+def test_goals__due_kernel_equals_the_tensor_rule():
+    # the numba world's `due` is one kernel; the torch world's the tensor rule it replaces
+    from vorl_trl.env.goals import NearestFrontierGoals
+
+    gen = torch.Generator().manual_seed(3)
+    cfg = EnvConfig(size=12, robots=5, dynamic_obstacles=3)
+    fast, ref = (World(cfg, 16, seed=4, backend=b) for b in ("numba", "torch"))
+    provider = NearestFrontierGoals(reassign_every=3)
+    mixed = 0
+    for step in range(12):
+        actions = torch.randint(0, 5, (16, 5), generator=gen)
+        fast.step(actions)
+        ref.step(actions)
+        goals = torch.randint(-1, 12, (16, 5, 2), generator=gen)
+        on_robot = torch.rand(16, 5, generator=gen) < 0.2
+        goals = torch.where(on_robot.unsqueeze(2), fast.robot_pos, goals)  # some robots on their goal
+        fast.goals, ref.goals = goals.clone(), goals.clone()
+        due = provider.due(fast)
+        assert torch.equal(due, provider.due(ref)), step
+        mixed += bool(due.any() and not due.all())
+    assert mixed >= 6  # steps where some robots are due and some are not

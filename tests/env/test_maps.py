@@ -89,3 +89,29 @@ def test_config__unknown_device_fails_clearly():
 def test_config__t_max_rule():
     assert [EnvConfig(size=s).t_max for s in (40, 80, 64, 16)] == [320, 480, 512, 128]
     assert EnvConfig(size=40, max_steps=7).t_max == 7
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        dict(size=40, robots=4, dynamic_obstacles=8),
+        dict(size=8, robots=2, dynamic_obstacles=3, p_occ=0.5),  # ties between components
+        dict(size=5, robots=4, dynamic_obstacles=6, p_occ=0.6),  # maps redrawn: too few cells
+        dict(size=24, robots=12, dynamic_obstacles=0, p_occ=0.15, p_occ_max=0.45),
+        dict(size=30, robots=5, dynamic_obstacles=6, map="factory"),
+        dict(size=20, robots=9, dynamic_obstacles=2, start="cluster"),
+    ],
+)
+def test_generate_worlds__equals_generate_world_one_by_one(fields):
+    from vorl_trl.env.generation import generate_worlds
+    from vorl_trl.env.maps import fixed_map, generate_world
+
+    cfg = EnvConfig(**fields).validate()
+    base = fixed_map(cfg)
+    worlds, episodes = list(range(60)), [w % 3 for w in range(60)]
+    got = generate_worlds(cfg, 11, worlds, episodes, base)
+    for k, (w, e) in enumerate(zip(worlds, episodes, strict=True)):
+        want = generate_world(cfg, 11, w, e, base)
+        assert set(got) == set(want)
+        for key, value in want.items():
+            assert got[key][k].dtype == value.dtype and np.array_equal(got[key][k], value), (k, key)

@@ -14,7 +14,7 @@ from vorl_trl.env.world import resolve_backend
 
 KERNELS = (("vorl_trl.env.world", "step_kernel"), ("vorl_trl.env.world", "action_mask_kernel"),
            ("vorl_trl.env.observation", "observation_kernel"),
-           ("vorl_trl.env.goals", "nearest_frontier_kernel"))  # fmt: skip
+           ("vorl_trl.env.goals", "nearest_frontier_kernel"), ("vorl_trl.env.goals", "due_kernel"))  # fmt: skip
 
 
 def test_backend__cuda_takes_the_tensor_functions():

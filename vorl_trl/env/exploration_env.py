@@ -9,7 +9,7 @@ from torchrl.envs import EnvBase
 
 from vorl_trl.env.config import EnvConfig, RewardConfig, resolve_device
 from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
-from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS, local_observation
+from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
 
@@ -104,11 +104,7 @@ class ExplorationEnv(EnvBase):
     # ------------------------------------------------------------------
     def _observe(self, reached: torch.Tensor) -> TensorDict:
         w = self.world
-        window, goal_vec = local_observation(
-            w.known, w.dyn_pos, w.robot_pos, w.goals, self.cfg.R_obs, w.visited,
-            backend=w.backend, extras=self.cfg.obs_extras,
-        )
-        mask = w.action_mask()  # [B, N, 5]
+        window, goal_vec, mask = w.observe(self.cfg.R_obs, self.cfg.obs_extras)  # mask [B, N, 5]
         self._action_leaf.update_mask(mask)
         done = w.done.unsqueeze(1)  # [B, 1]
         flags = {

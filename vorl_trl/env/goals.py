@@ -7,11 +7,12 @@ from dataclasses import dataclass
 import torch
 
 from vorl_trl.env.dynamics import gather_cells
-from vorl_trl.env.kernels import nearest_frontier_kernel
+from vorl_trl.env.kernels import due_kernel, nearest_frontier_kernel
 from vorl_trl.env.world import World
 from vorl_trl.registry import Registry
 
 NO_GOAL = -1
+_NOT_GIVEN = torch.zeros(1, 0, dtype=torch.bool)  # due_kernel: staleness from the frontier
 
 # The `allocator` group: `nearest` here, the frontier allocators in vorl_trl.allocation.
 ALLOCATORS = Registry("allocator")
@@ -29,7 +30,15 @@ class GoalProvider:
         self.reassign_every = int(reassign_every)
 
     def due(self, world: World) -> torch.Tensor:
-        """[B, N] bool: robots to reassign now."""
+        """[B, N] bool: robots to reassign now (one kernel with the numba world backend)."""
+        if getattr(world, "backend", None) == "numba":
+            own_stale = type(self).stale is GoalProvider.stale  # the kernel tests the frontier
+            stale = _NOT_GIVEN if own_stale else self.stale(world)
+            out = torch.empty(world.B, world.N, dtype=torch.bool)
+            arrays = (world.goals, world.robot_pos, world.frontier, world.t, world.done)
+            due_kernel(*(x.contiguous().numpy() for x in arrays), self.reassign_every,
+                       stale.contiguous().numpy(), out.numpy())  # fmt: skip
+            return out
         goals = world.goals
         none = goals[..., 0] < 0
         reached = (world.robot_pos == goals).all(2)

@@ -415,67 +415,81 @@ def _bookkeeping(s, T, b, n_coll, n_block, out):
 
 
 def _observation_kernel(
-    known, dyn_pos, robot_pos, goals, radius, visited, out_window, out_goal_vec
+    known, dyn_pos, robot_pos, goals, radius, visited, out_window, out_goal_vec, out_mask
 ):
     """Same as observation.local_observation: out_window [B, N, 7, S, S] float32 (or
     [B, N, 5, S, S]: no extra channels), out_goal_vec [B, N, 2] float32; visited [B, N, H*W]
-    bool, or [B, N, 1] for none."""
+    bool, or [B, N, 1] for none; out_mask [B, N, 5] bool gets dynamics.action_mask as well
+    ([0, 0, 5]: not asked). The obstacles and robots are marked from their positions (a few
+    per window), so a world allocates nothing."""
     B, H, W = known.shape
     N = robot_pos.shape[1]
     D = dyn_pos.shape[1]
     S = 2 * radius + 1
-    for b in numba.prange(B):
+    has_trail = visited.shape[2] == H * W
+    extras = out_window.shape[2] > 5
+    with_mask = out_mask.shape[0] > 0
+    n_chunks = min(numba.get_num_threads(), B)
+    for chunk in numba.prange(n_chunks):  # one goal-distance scratch per chunk of worlds
         scratch = np.empty((S, S), dtype=np.int64)
-        occ = np.zeros(H * W, dtype=np.int8)
-        for j in range(D):
-            occ[dyn_pos[b, j, 0] * W + dyn_pos[b, j, 1]] |= 1
-        for i in range(N):
-            occ[robot_pos[b, i, 0] * W + robot_pos[b, i, 1]] |= 2
-        has_trail = visited.shape[2] == H * W
-        extras = out_window.shape[2] > 5
-        for i in range(N):
-            r0 = robot_pos[b, i, 0]
-            c0 = robot_pos[b, i, 1]
-            for dr in range(S):
-                for dc in range(S):
+        for b in range(chunk * B // n_chunks, (chunk + 1) * B // n_chunks):
+            for i in range(N):
+                r0 = robot_pos[b, i, 0]
+                c0 = robot_pos[b, i, 1]
+                win = out_window[b, i]
+                for dr in range(S):
                     r = r0 + dr - radius
-                    c = c0 + dc - radius
-                    if 0 <= r < H and 0 <= c < W:
-                        k = known[b, r, c]
-                        o = occ[r * W + c]
-                        out_window[b, i, 0, dr, dc] = 1.0 if k >= 2 else 0.0
-                        out_window[b, i, 1, dr, dc] = 1.0 if (o & 1) else 0.0
-                        out_window[b, i, 2, dr, dc] = 1.0 if (o & 2) else 0.0
-                        out_window[b, i, 3, dr, dc] = 1.0 if k == 0 else 0.0
-                        if extras:
-                            mine = has_trail and visited[b, i, r * W + c]
-                            out_window[b, i, 6, dr, dc] = 1.0 if mine else 0.0
-                    else:
-                        if extras:
-                            out_window[b, i, 6, dr, dc] = 0.0
-                        out_window[b, i, 0, dr, dc] = 1.0
-                        out_window[b, i, 1, dr, dc] = 0.0
-                        out_window[b, i, 2, dr, dc] = 0.0
-                        out_window[b, i, 3, dr, dc] = 0.0
-                    out_window[b, i, 4, dr, dc] = 0.0
-            out_window[b, i, 2, radius, radius] = 0.0
-            gr = goals[b, i, 0]
-            gc = goals[b, i, 1]
-            if gr >= 0:
-                orr = min(max(gr - r0, -radius), radius) + radius
-                occ_c = min(max(gc - c0, -radius), radius) + radius
-                out_window[b, i, 4, orr, occ_c] = 1.0
-                out_goal_vec[b, i, 0] = min(
-                    max(np.float32(gr - r0) / np.float32(H), np.float32(-1)), np.float32(1)
-                )
-                out_goal_vec[b, i, 1] = min(
-                    max(np.float32(gc - c0) / np.float32(W), np.float32(-1)), np.float32(1)
-                )
-            else:
-                out_goal_vec[b, i, 0] = 0.0
-                out_goal_vec[b, i, 1] = 0.0
-            if extras:
-                _window_field(out_window[b, i], S, gr - r0, gc - c0, gr >= 0, scratch)
+                    for dc in range(S):
+                        c = c0 + dc - radius
+                        if 0 <= r < H and 0 <= c < W:
+                            k = known[b, r, c]
+                            win[0, dr, dc] = 1.0 if k >= 2 else 0.0
+                            win[3, dr, dc] = 1.0 if k == 0 else 0.0
+                            if extras:
+                                mine = has_trail and visited[b, i, r * W + c]
+                                win[6, dr, dc] = 1.0 if mine else 0.0
+                        else:
+                            win[0, dr, dc] = 1.0
+                            win[3, dr, dc] = 0.0
+                            if extras:
+                                win[6, dr, dc] = 0.0
+                        win[1, dr, dc] = 0.0
+                        win[2, dr, dc] = 0.0
+                        win[4, dr, dc] = 0.0
+                for j in range(D):  # the obstacles stand on the grid
+                    dr = dyn_pos[b, j, 0] - r0 + radius
+                    dc = dyn_pos[b, j, 1] - c0 + radius
+                    if 0 <= dr < S and 0 <= dc < S:
+                        win[1, dr, dc] = 1.0
+                for k in range(N):
+                    dr = robot_pos[b, k, 0] - r0 + radius
+                    dc = robot_pos[b, k, 1] - c0 + radius
+                    if k != i and 0 <= dr < S and 0 <= dc < S:
+                        win[2, dr, dc] = 1.0
+                win[2, radius, radius] = 0.0
+                gr = goals[b, i, 0]
+                gc = goals[b, i, 1]
+                if gr >= 0:
+                    orr = min(max(gr - r0, -radius), radius) + radius
+                    occ_c = min(max(gc - c0, -radius), radius) + radius
+                    win[4, orr, occ_c] = 1.0
+                    out_goal_vec[b, i, 0] = min(
+                        max(np.float32(gr - r0) / np.float32(H), np.float32(-1)), np.float32(1)
+                    )
+                    out_goal_vec[b, i, 1] = min(
+                        max(np.float32(gc - c0) / np.float32(W), np.float32(-1)), np.float32(1)
+                    )
+                else:
+                    out_goal_vec[b, i, 0] = 0.0
+                    out_goal_vec[b, i, 1] = 0.0
+                if with_mask:
+                    out_mask[b, i, 0] = True
+                    for a in range(1, 5):
+                        r = r0 + _DR[a]
+                        c = c0 + _DC[a]
+                        out_mask[b, i, a] = 0 <= r < H and 0 <= c < W and known[b, r, c] != 2
+                if extras:
+                    _window_field(win, S, gr - r0, gc - c0, gr >= 0, scratch)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -605,7 +619,28 @@ def _nearest_frontier_kernel(frontier, robot_pos, need, out_goals):
                 out_goals[b, i, 1] = -1
 
 
+def _due_kernel(goals, robot_pos, frontier, t, done, every, stale, out):
+    """Same as goals.GoalProvider.due: out [B, N] bool = (no goal, standing on it, the goal
+    stale or t % every == 0) and the world not done; stale [B, N] bool, or [B, 0]: the goal
+    cell is not a frontier (GoalProvider.stale) of frontier [B, H, W]."""
+    B, H, W = frontier.shape
+    N = goals.shape[1]
+    given = stale.shape[1] > 0
+    for b in numba.prange(B):
+        periodic = t[b] % every == 0
+        for i in range(N):
+            gr = goals[b, i, 0]
+            gc = goals[b, i, 1]
+            if given:
+                old = stale[b, i]
+            else:
+                old = not (0 <= gr < H and 0 <= gc < W and frontier[b, gr, gc])
+            on_goal = robot_pos[b, i, 0] == gr and robot_pos[b, i, 1] == gc
+            out[b, i] = (gr < 0 or on_goal or old or periodic) and not done[b]
+
+
 step_kernel = _dispatch(_step_kernel, "s.robot_pos")
 observation_kernel = _dispatch(_observation_kernel, "robot_pos")
 action_mask_kernel = _dispatch(_action_mask_kernel, "robot_pos", per_robot=False)
 nearest_frontier_kernel = _dispatch(_nearest_frontier_kernel, "robot_pos", per_robot=False)
+due_kernel = _dispatch(_due_kernel, "robot_pos", per_robot=False)

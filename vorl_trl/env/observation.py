@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from vorl_trl.env.dynamics import OCCUPIED, UNKNOWN, flat_index, member, window_cells
+from vorl_trl.env.dynamics import OCCUPIED, UNKNOWN, action_mask, flat_index, member, window_cells
 from vorl_trl.env.kernels import observation_kernel
 
 CHANNELS = ("obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited")
@@ -21,6 +21,7 @@ def local_observation(
     visited: torch.Tensor | None = None,
     backend: str = "auto",
     extras: bool = True,
+    mask_out: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Channels of CHANNELS over a (2r+1)^2 window, and the goal offset.
 
@@ -33,9 +34,15 @@ def local_observation(
     Channel 5 is computed from the obstacle channel and the goal offset (`window_goal_distance`);
     channel 6 marks the window cells the robot itself has stood on.
     backend: "torch", "numba" (CPU kernel, same values) or "auto" (numba on the CPU).
+    mask_out [B, N, 5] bool, when given, is filled with the action mask (`dynamics.action_mask`;
+    the numba kernel computes it in the same pass).
     """
     if backend == "numba" or (backend == "auto" and known.device.type == "cpu"):
-        return _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, extras)
+        return _local_observation_numba(
+            known, dyn_pos, robot_pos, goals, radius, visited, extras, mask_out
+        )
+    if mask_out is not None:
+        mask_out.copy_(action_mask(known, robot_pos))
     B, H, W = known.shape
     N = robot_pos.shape[1]
     side = 2 * radius + 1
@@ -136,7 +143,10 @@ def relax_window(
     return d
 
 
-def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, extras):
+_NO_MASK = torch.empty(0, 0, 5, dtype=torch.bool)  # the kernel's "no action mask asked"
+
+
+def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, extras, mask_out):
     B, N = robot_pos.shape[:2]
     if visited is None:
         visited = torch.zeros(B, N, 1, dtype=torch.bool)  # no cell: the kernel reads none
@@ -153,5 +163,6 @@ def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, 
         visited.contiguous().numpy(),
         window.numpy(),
         goal_vec.numpy(),
+        (_NO_MASK if mask_out is None else mask_out).numpy(),
     )
     return window, goal_vec

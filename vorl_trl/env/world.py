@@ -11,6 +11,7 @@ from tensordict import tensorclass
 
 from vorl_trl.env import dynamics as dyn
 from vorl_trl.env.config import EnvConfig, check_explorable, check_seed, resolve_device
+from vorl_trl.env.generation import generate_worlds
 from vorl_trl.env.kernels import (
     StepOut,
     StepParams,
@@ -19,7 +20,8 @@ from vorl_trl.env.kernels import (
     action_mask_kernel,
     step_kernel,
 )
-from vorl_trl.env.maps import generate_world, map_with_info
+from vorl_trl.env.maps import map_with_info
+from vorl_trl.env.observation import local_observation
 from vorl_trl.errors import ConfigError
 
 
@@ -145,16 +147,14 @@ class World:
         self.episode[idx] += 1
         worlds = self.world_id[idx].tolist()
         episodes = self.episode[idx].tolist()
-        gen = [
-            generate_world(self.cfg, self.seed, w, e, self._base) for w, e in zip(worlds, episodes, strict=True)
-        ]
+        gen = generate_worlds(self.cfg, self.seed, worlds, episodes, self._base)
         dev = self.device
 
         def stack(key: str, dtype: torch.dtype) -> torch.Tensor:
-            return torch.as_tensor(np.stack([g[key] for g in gen]), dtype=dtype, device=dev)
+            return torch.as_tensor(gen[key], dtype=dtype, device=dev)
 
         self.static[idx] = stack("static", torch.bool)
-        n = len(gen)
+        n = len(worlds)
         self.robot_pos[idx] = stack("robots", torch.long).view(n, self.N, 2)
         self.dyn_pos[idx] = stack("dynamic", torch.long).view(n, self.D, 2)
         self.dyn_heading[idx] = stack("heading", torch.long).view(n, self.D)
@@ -267,6 +267,19 @@ class World:
             else:
                 self._mask = dyn.action_mask(self.known, self.robot_pos)
         return self._mask
+
+    def observe(self, radius: int, extras: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Every robot's local observation (`observation.local_observation` of the state, the
+        world's backend) and the action mask: (window, goal_vec, mask [B, N, 5]); the mask is
+        computed in the observation's pass when not cached (do not modify it)."""
+        mask = None if self._mask is not None else torch.empty(self.B, self.N, 5, dtype=torch.bool, device=self.device)
+        window, goal_vec = local_observation(
+            self.known, self.dyn_pos, self.robot_pos, self.goals, radius, self.visited,
+            backend=self.backend, extras=extras, mask_out=mask,
+        )  # fmt: skip
+        if mask is not None:
+            self._mask = mask
+        return window, goal_vec, self._mask
 
     def refresh(self) -> None:
         """Recompute frontiers, counts and caches after editing state tensors by hand."""

@@ -13,7 +13,6 @@ from pathlib import Path
 
 import torch
 
-from vorl_trl.env.observation import local_observation
 from vorl_trl.env.world import World
 from vorl_trl.execution.base import EXECUTORS, REACTIVE, ExecOutput, Executor
 from vorl_trl.execution.policy import EpomPolicy, load_policy
@@ -50,11 +49,7 @@ class RlExecutor(Executor):
 
     def observation(self, world: World) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """window [B, N, 7, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
-        window, goal_vec = local_observation(
-            world.known, world.dyn_pos, world.robot_pos, world.goals, self.net.cfg.obs_radius,
-            world.visited, extras=self.net.cfg.reads_extras,
-        )
-        return window, goal_vec, world.action_mask()
+        return world.observe(self.net.cfg.obs_radius, self.net.cfg.reads_extras)
 
     def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
         if not self.net.cfg.gru:
