@@ -415,13 +415,14 @@ def _bookkeeping(s, T, b, n_coll, n_block, out):
 
 
 def _observation_kernel(
-    known, dyn_pos, robot_pos, goals, radius, visited, out_window, out_goal_vec, out_mask
+    known, dyn_pos, robot_pos, goals, radius, visited, out_window, out_goal_vec, out_mask, chunks
 ):
     """Same as observation.local_observation: out_window [B, N, 7, S, S] float32 (or
     [B, N, 5, S, S]: no extra channels), out_goal_vec [B, N, 2] float32; visited [B, N, H*W]
     bool, or [B, N, 1] for none; out_mask [B, N, 5] bool gets dynamics.action_mask as well
     ([0, 0, 5]: not asked). The obstacles and robots are marked from their positions (a few
-    per window), so a world allocates nothing."""
+    per window), so a world allocates nothing; the worlds run in `chunks` blocks (the kernel's
+    workers), each with one goal-distance scratch."""
     B, H, W = known.shape
     N = robot_pos.shape[1]
     D = dyn_pos.shape[1]
@@ -429,8 +430,8 @@ def _observation_kernel(
     has_trail = visited.shape[2] == H * W
     extras = out_window.shape[2] > 5
     with_mask = out_mask.shape[0] > 0
-    n_chunks = min(numba.get_num_threads(), B)
-    for chunk in numba.prange(n_chunks):  # one goal-distance scratch per chunk of worlds
+    n_chunks = max(min(chunks, B), 1)
+    for chunk in numba.prange(n_chunks):
         scratch = np.empty((S, S), dtype=np.int64)
         for b in range(chunk * B // n_chunks, (chunk + 1) * B // n_chunks):
             for i in range(N):

@@ -7,6 +7,7 @@ import torch.nn.functional as F
 
 from vorl_trl.env.dynamics import OCCUPIED, UNKNOWN, action_mask, flat_index, member, window_cells
 from vorl_trl.env.kernels import observation_kernel
+from vorl_trl.env.threads import kernel_threads
 
 CHANNELS = ("obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited")
 SPEC_CHANNELS = 5  # CHANNELS[:5] are the SPEC's; the last two are the opt-in extras
@@ -164,5 +165,6 @@ def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, 
         window.numpy(),
         goal_vec.numpy(),
         (_NO_MASK if mask_out is None else mask_out).numpy(),
+        kernel_threads(),
     )
     return window, goal_vec
