@@ -104,7 +104,7 @@ class ExplorationEnv(EnvBase):
     # ------------------------------------------------------------------
     def _observe(self, reached: torch.Tensor) -> TensorDict:
         w = self.world
-        window, goal_vec, mask = w.observe(self.cfg.R_obs, self.cfg.obs_extras)  # mask [B, N, 5]
+        window, goal_vec, mask = w.observe(self.cfg.R_obs, self.cfg.obs_extras, self.cfg.stale_marks)
         self._action_leaf.update_mask(mask)
         done = w.done.unsqueeze(1)  # [B, 1]
         flags = {

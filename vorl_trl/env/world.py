@@ -231,6 +231,14 @@ class World:
         marks = (self.known == dyn.OCCUPIED) & ~self.static
         return marks & ~self.in_view()
 
+    def known_as(self, stale_marks: str) -> torch.Tensor:
+        """[B, H, W] int8: `known` with the stale marks read as FREE when `stale_marks` is
+        `passable` (how a reactive policy's window reads them: `PolicyConfig.stale_marks`),
+        `known` itself otherwise."""
+        if stale_marks != "passable":
+            return self.known
+        return self.known.masked_fill(self.stale_marks(), dyn.FREE)
+
     def traversable(self) -> torch.Tensor:
         """[B, H, W] bool: cells planner and allocator may route through: known-free cells, plus
         stale dynamic-obstacle marks when `env.stale_marks` is `passable` (or `auto`)."""
@@ -268,18 +276,23 @@ class World:
                 self._mask = dyn.action_mask(self.known, self.robot_pos)
         return self._mask
 
-    def observe(self, radius: int, extras: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Every robot's local observation (`observation.local_observation` of the state, the
-        world's backend) and the action mask: (window, goal_vec, mask [B, N, 5]); the mask is
-        computed in the observation's pass when not cached (do not modify it)."""
-        mask = None if self._mask is not None else torch.empty(self.B, self.N, 5, dtype=torch.bool, device=self.device)
+    def observe(
+        self, radius: int, extras: bool, stale_marks: str = "blocked"
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Every robot's local observation of `known_as(stale_marks)` (`observation.
+        local_observation`, the world's backend) and the action mask of `known`: (window,
+        goal_vec, mask [B, N, 5]); the observation's pass computes the mask too when it is not
+        cached and both read `known` (do not modify the mask)."""
+        known = self.known_as(stale_marks)
+        fuse = self._mask is None and known is self.known
+        mask = torch.empty(self.B, self.N, 5, dtype=torch.bool, device=self.device) if fuse else None
         window, goal_vec = local_observation(
-            self.known, self.dyn_pos, self.robot_pos, self.goals, radius, self.visited,
+            known, self.dyn_pos, self.robot_pos, self.goals, radius, self.visited,
             backend=self.backend, extras=extras, mask_out=mask,
         )  # fmt: skip
-        if mask is not None:
+        if fuse:
             self._mask = mask
-        return window, goal_vec, self._mask
+        return window, goal_vec, self.action_mask()
 
     def refresh(self) -> None:
         """Recompute frontiers, counts and caches after editing state tensors by hand."""

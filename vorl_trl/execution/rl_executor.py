@@ -34,7 +34,7 @@ class RlExecutorConfig:
 class RlExecutor(Executor):
     """Every robot takes the argmax of the policy's masked logits; branch = REACTIVE."""
 
-    stale_marks = "blocked"  # its window shows every mark as an obstacle
+    stale_marks = "policy"  # the allocator reads marks as the policy's window does
 
     def __init__(
         self,
@@ -49,7 +49,8 @@ class RlExecutor(Executor):
 
     def observation(self, world: World) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """window [B, N, 7, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
-        return world.observe(self.net.cfg.obs_radius, self.net.cfg.reads_extras)
+        cfg = self.net.cfg
+        return world.observe(cfg.obs_radius, cfg.reads_extras, cfg.stale_marks)
 
     def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
         if not self.net.cfg.gru:
