@@ -11,6 +11,7 @@ the registry key and its `associated_class()` the class built from it (`vorl_trl
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -205,8 +206,11 @@ class EvalConfig:
         cls = EXECUTORS.cls(self.executor.name) if self.executor.name in EXECUTORS else None
         if self.env.stale_marks == "auto" and cls is not None:  # the executor's own reading
             reading = getattr(cls, "stale_marks", "passable")
-            if reading == "policy":  # as the executor's reactive policy was trained to read them
-                reading = policy_stale_marks(getattr(self.executor, "checkpoint", None))
+            if reading == "policy":  # as the executor's reactive policy reads them
+                try:
+                    reading = policy_stale_marks(getattr(self.executor, "checkpoint", None))
+                except (OSError, EOFError, ValueError, KeyError, RuntimeError, pickle.UnpicklingError):
+                    reading = "blocked"  # a broken checkpoint: building the executor says what is wrong
             self.env.stale_marks = reading
         gated = bool(getattr(cls, "gated", False))
         name = self.gate.name
