@@ -189,3 +189,17 @@ def test_comm__views_give_each_robot_its_map_and_its_fresh_claims():
 def test_comm__config_refuses_bad_values_with_one_line(kw, match):
     with pytest.raises(ConfigError, match=match):
         CommConfig(**kw).validate()
+
+
+@pytest.mark.parametrize("kw", [dict(range=10, delay=5, loss=0.2), dict(range=6, delay=2, loss=0.5, relay=True, bandwidth=5)])
+def test_comm__the_parallel_numba_build_agrees_with_torch(kw):
+    # PARALLEL_MIN worlds: the prange build runs (when the machine gives numba 2+ workers);
+    # the other tests' 4 worlds run the serial build only
+    from vorl_trl.env.kernels import PARALLEL_MIN
+
+    got = {}
+    for backend in ("torch", "numba"):
+        _, channel = roll(limited(backend=backend, **kw), runs=PARALLEL_MIN, steps=25)
+        got[backend] = [x.clone() for x in (channel.state.maps, channel.state.stamp, channel.state.counts)]
+    for x, y in zip(got["torch"], got["numba"], strict=True):
+        assert torch.equal(x, y)

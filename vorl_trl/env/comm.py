@@ -12,8 +12,9 @@ steps a channel after each sensing update of the world (`CommChannel.step`):
    first queued first, ties by the lower flat index; the rest stay queued); every `resync`
    steps a robot queues its whole map again (the periodic full-map broadcast of map-sharing
    systems: without it, a lost message or a teammate out of range misses those cells for good);
-3. links: robot j hears robot i when their Chebyshev distance is <= `range` (null: any), and
-   the link is not lost: keyed_uniform(seed, world, episode, t, i, j, purpose) >= `loss`, so
+3. links: robot j hears robot i when their distance is <= `range` (null: any): Chebyshev
+   (`range_metric=chebyshev`) or the BFS steps between their cells over the known-free cells of
+   the team's known map (`hops`: a wall between them lengthens it), and the link is not lost: keyed_uniform(seed, world, episode, t, i, j, purpose) >= `loss`, so
    every method meets the same losses whatever the batch; with `relay`, over any chain of such
    links within the step;
 4. a message sent at t arrives at t + `delay` exactly; the receiver takes a cell when its stamp
@@ -55,7 +56,8 @@ class CommConfig:
     """The `comm` group: `ideal` (the shared map of SPEC 1) or `limited` (per-robot maps)."""
 
     name: str = "ideal"
-    range: int | None = None  # R_c, Chebyshev cells; null: unlimited
+    range: int | None = None  # R_c, cells (see range_metric); null: unlimited
+    range_metric: str = "chebyshev"  # chebyshev: max(|dr|, |dc|); hops: BFS steps on the known map
     delay: int = 0  # steps from send to arrival
     loss: float = 0.0  # probability that one (sender, receiver) link drops a step's message
     relay: bool = False  # forward over chains of links within one step
@@ -89,6 +91,8 @@ class CommConfig:
         check_range("comm.resync", self.resync, 0)
         if not isinstance(self.relay, bool):
             raise ConfigError(f"comm.relay must be true or false, got {self.relay!r}")
+        if self.range_metric not in ("chebyshev", "hops"):
+            raise ConfigError(f"comm.range_metric must be chebyshev or hops, got {self.range_metric!r}")
         if self.backend not in ("auto", "numba", "torch"):
             raise ConfigError(f"comm.backend must be auto, numba or torch, got {self.backend!r}")
         if not self.limited and self != CommConfig(name=self.name, backend=self.backend):
@@ -97,7 +101,8 @@ class CommConfig:
 
     def tag(self) -> str:
         """Short name of the channel for setting names, e.g. `comm-r10-d5-p0.2`."""
-        parts = ["comm", f"r{'inf' if self.range is None else self.range}", f"d{self.delay}",
+        hops = "h" if self.range_metric == "hops" else ""
+        parts = ["comm", f"r{'inf' if self.range is None else self.range}{hops}", f"d{self.delay}",
                  f"p{self.loss:g}"]  # fmt: skip
         if self.relay:
             parts.append("relay")
@@ -205,12 +210,13 @@ class CommChannel:
     def _exchange(self, world, stepped: torch.Tensor) -> None:
         st, cfg = self.state, self.cfg
         keys = (self.seed, world.world_id, world.episode, world.t)
+        hops = robot_hops(world, cfg.range) if cfg.range_metric == "hops" and cfg.range is not None else None
         if self.backend == "numba":
             from vorl_trl.env.comm_kernels import channel_step
 
-            channel_step(st, world, stepped, cfg, self.radius, keys, self._scratch)
+            channel_step(st, world, stepped, cfg, self.radius, keys, self._scratch, hops)
         else:
-            channel_step_torch(st, world, stepped, cfg, self.radius, keys)
+            channel_step_torch(st, world, stepped, cfg, self.radius, keys, hops)
         self._planes = None
         if self.record:
             self.history.append(st.maps[: self.record].view(-1, self.N, self.H, self.W).clone())
@@ -422,15 +428,31 @@ def outbox(st: CommState, stepped: torch.Tensor, bandwidth: int | None) -> torch
     return sel
 
 
-def links(robot_pos: torch.Tensor, stepped: torch.Tensor, cfg: CommConfig, keys) -> tuple[torch.Tensor, torch.Tensor]:
+def robot_hops(world, radius: int) -> torch.Tensor:
+    """[B, N, N] int32: the BFS steps from robot i's cell to robot j's over the known-free
+    cells of the world's (the team's) map when at most `radius`, else UNREACHABLE (a search
+    bounded to the radius-window of each robot: `planning.bfs.local_distances`)."""
+    from vorl_trl.planning.bfs import local_distances
+
+    pos = world.robot_pos
+    valid = torch.ones(pos.shape[:2], dtype=torch.bool, device=pos.device)
+    return local_distances(world.known == FREE, pos, valid, pos, radius)
+
+
+def links(robot_pos: torch.Tensor, stepped: torch.Tensor, cfg: CommConfig, keys,
+          hops: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
     """Phase 3: (deliver [B, N, N] bool (sender, receiver), reach [B, N, N]: the pairs within
-    range, directly or with relay over chains), no self pairs."""
+    range, directly or with relay over chains), no self pairs. hops [B, N, N]: the distances
+    of range_metric=hops (`robot_hops`); None: Chebyshev."""
     B, N = robot_pos.shape[:2]
     dev = robot_pos.device
     eye = torch.eye(N, dtype=torch.bool, device=dev)
     near = ~eye.expand(B, N, N)
     if cfg.range is not None:
-        gap = (robot_pos.unsqueeze(2) - robot_pos.unsqueeze(1)).abs().amax(-1)  # [B, N, N]
+        if hops is None:
+            gap = (robot_pos.unsqueeze(2) - robot_pos.unsqueeze(1)).abs().amax(-1)  # [B, N, N]
+        else:
+            gap = hops
         near = near & (gap <= cfg.range)
     near = near & stepped.view(B, 1, 1)
     seed, world, episode, t = keys
@@ -483,13 +505,15 @@ def deliver(st: CommState, val, stamp, send_time, dlv, pos, goal, fid, t: torch.
     st.mate_time = torch.where(heard, send_time.view(B, 1, 1), st.mate_time)
 
 
-def channel_step_torch(st: CommState, world, stepped: torch.Tensor, cfg: CommConfig, radius: int, keys) -> None:
-    """Phases 1-4 of the module docstring on tensors (the reference and device backend)."""
+def channel_step_torch(st: CommState, world, stepped: torch.Tensor, cfg: CommConfig, radius: int, keys,
+                       hops: torch.Tensor | None = None) -> None:  # fmt: skip
+    """Phases 1-4 of the module docstring on tensors (the reference and device backend); hops
+    [B, N, N] the range distances of range_metric=hops."""
     B = st.maps.shape[0]
     t = world.t
     sense_own(st, world, stepped, radius, cfg.resync)
     sel = outbox(st, stepped, cfg.bandwidth)
-    dlv, near = links(world.robot_pos, stepped, cfg, keys)
+    dlv, near = links(world.robot_pos, stepped, cfg, keys, hops)
     st.counts[:, 0] += near.flatten(1).sum(1)
     st.counts[:, 1] += (near & ~dlv).flatten(1).sum(1)
     st.counts[:, 2] += sel.flatten(1).sum(1)

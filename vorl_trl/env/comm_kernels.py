@@ -52,9 +52,9 @@ ChanState = namedtuple(
 # [B, N], stepped / t / world_id / episode [B]; hops [B, N, N] int32 the BFS hop distances
 # between the robots (comm.range_metric=hops; else an unused [1, 1, 1]).
 ChanWorld = namedtuple("ChanWorld", "known robot_pos goals fidelity stepped t world_id episode hops")
-# rng < 0: unlimited range; hops: range read from ChanWorld.hops; bandwidth < 0: all
+# rng < 0: unlimited range; by_hops: range read from ChanWorld.hops; bandwidth < 0: all
 ChanParams = namedtuple(
-    "ChanParams", "seed purpose radius rng hops delay loss relay bandwidth resync"
+    "ChanParams", "seed purpose radius rng by_hops delay loss relay bandwidth resync"
 )
 # The message slots (CommState.slot_*): a sender's message is a list of slot_len cells
 # (cell, val, stamp), or, with len -1, a snapshot of the whole map (val, stamp per cell).
@@ -65,9 +65,23 @@ Slots = namedtuple("Slots", "time deliver pos goal fid val stamp cell len")
 ChanWork = namedtuple("ChanWork", "best touched fresh near ok stack before")
 
 
-def _channel_kernel(s, w, p, slots, work):
-    """One channel step of every world b with w.stepped[b], in place: s a ChanState of the
-    CommState arrays, w a ChanWorld, p ChanParams, slots Slots, work ChanWork."""
+def _channel_kernel(
+    maps, stamp, rank, team_seen, queue, qhead, qlen, mate_pos, mate_goal, mate_fid, mate_time,
+    counts, known, robot_pos, goals, fidelity, stepped, t, world_id, episode, hops, seed, purpose,
+    radius, rng, by_hops, delay, loss, relay, bandwidth, resync, slot_time, slot_deliver,
+    slot_pos, slot_goal, slot_fid, slot_val, slot_stamp, slot_cell, slot_len, best, touched,
+    fresh, near, ok, stack, before,
+):  # fmt: skip
+    """One channel step of every world b with stepped[b], in place. The arguments are the fields
+    of ChanState, ChanWorld, ChanParams, Slots and ChanWork in order, flat (numba types a
+    namedtuple argument far slower than its arrays: 0.2 ms a call), packed here."""
+    s = ChanState(maps, stamp, rank, team_seen, queue, qhead, qlen, mate_pos, mate_goal, mate_fid,
+                  mate_time, counts)  # fmt: skip
+    w = ChanWorld(known, robot_pos, goals, fidelity, stepped, t, world_id, episode, hops)
+    p = ChanParams(seed, purpose, radius, rng, by_hops, delay, loss, relay, bandwidth, resync)
+    slots = Slots(slot_time, slot_deliver, slot_pos, slot_goal, slot_fid, slot_val, slot_stamp,
+                  slot_cell, slot_len)  # fmt: skip
+    work = ChanWork(best, touched, fresh, near, ok, stack, before)
     B = s.maps.shape[0]
     S = slots.time.shape[0]
     for b in numba.prange(B):
@@ -91,7 +105,7 @@ def _channel_kernel(s, w, p, slots, work):
 # inside a loop costs a pair of atomic operations per iteration.
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _sense_own(s, w, p, b, tb, snapshot):
     """1. Each robot writes its window (flat order: the queue stays sorted), stamp t; changed
     cells join the outbox (rank 3t); counts redundant and own new cells. On a resync step the
@@ -129,7 +143,7 @@ def _sense_own(s, w, p, b, tb, snapshot):
                 seen[r * W + c] = True
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _send(s, w, p, slots, b, sl, tb, snapshot):
     """2. Each robot's message into slot sl: its header and the oldest queued cells (all, or
     `bandwidth` of them), which leave the queue; a snapshot of its map on a snapshot step."""
@@ -183,7 +197,7 @@ def _send_snapshot(maps, stamp, rank, queue, qhead, qlen, val, out):
     return n
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _links(s, w, p, slots, work, b, sl, tb):
     """3. Who hears whom: near[b, i, j] in range (Chebyshev, or BFS hops), ok[b, i, j] in range
     and not lost (keyed draw); with relay, over chains of such links (`_relay`). Counts the
@@ -195,7 +209,7 @@ def _links(s, w, p, slots, work, b, sl, tb):
         for j in range(N):
             inr = i != j
             if inr and p.rng >= 0:
-                if p.hops:
+                if p.by_hops:
                     inr = hops[b, i, j] <= p.rng
                 else:
                     inr = max(abs(pos[i, 0] - pos[j, 0]), abs(pos[i, 1] - pos[j, 1])) <= p.rng
@@ -216,7 +230,7 @@ def _links(s, w, p, slots, work, b, sl, tb):
                     counts[1] += 1
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _relay(near, ok, deliver, counts, seen, frontier):
     """Relay (one world's [N, N] arrays): i reaches j over any chain of in-range links (counted
     as sent) and of kept ones (delivered; the rest counted as lost). An iterative DFS from
@@ -253,7 +267,7 @@ def _relay(near, ok, deliver, counts, seen, frontier):
                         counts[1] -= 1
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _arrive(s, slots, work, b, g, tb):
     """4. The messages of slot g reach their receivers: newest stamp wins, in any order (equal
     stamps carry equal values); cells whose value changed join the receiver's outbox in flat
@@ -280,7 +294,7 @@ def _arrive(s, slots, work, b, g, tb):
                 s.mate_time[b, j, i] = send
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _receive_lists(s, slots, work, b, g, j, tb):
     """Receiver j takes the newer cells of its list messages; a cell's value before this phase
     is kept (best) at its first change, to tell which cells changed; those join j's outbox
@@ -319,7 +333,7 @@ def _receive_lists(s, slots, work, b, g, j, tb):
             _push(queue, qhead, qlen, j, order[k], HW)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _receive_maps(s, slots, before, b, g, j, tb):
     """Receiver j takes the newer cells of its messages, snapshots among them (dense passes);
     changed cells (against its map before, kept in `before` [HW]) join its outbox in flat
@@ -373,7 +387,7 @@ def _merge_snapshot(maps, stamp, val, vstamp):
         maps[cell] = np.int8(np.int32(val[cell]) if a > o else np.int32(maps[cell]))
 
 
-channel_kernel = _dispatch(_channel_kernel, "s.maps", per_robot=False)
+channel_kernel = _dispatch(_channel_kernel, "maps", per_robot=False)
 
 
 def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scratch: dict,
@@ -404,7 +418,7 @@ def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scrat
                    -1 if cfg.bandwidth is None else int(cfg.bandwidth), int(cfg.resync))  # fmt: skip
     slots = Slots(*(n(getattr(st, "slot_" + k)) for k in Slots._fields))
     work = ChanWork(*(scratch[k] for k in ChanWork._fields))
-    channel_kernel(s, w, p, slots, work)
+    channel_kernel(*s, *w, *p, *slots, *work)
 
 
 def _planes_kernel(maps, stamp, static, t, passable, free, now, frontier):
