@@ -203,3 +203,22 @@ def test_comm__the_parallel_numba_build_agrees_with_torch(kw):
         got[backend] = [x.clone() for x in (channel.state.maps, channel.state.stamp, channel.state.counts)]
     for x, y in zip(got["torch"], got["numba"], strict=True):
         assert torch.equal(x, y)
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_comm__hop_range_goes_around_a_wall_that_chebyshev_ignores(backend):
+    # 9x9 empty map, a wall in column 4 (rows 0-7); robots at (1, 2) and (1, 6): Chebyshev 4,
+    # BFS hops on the known map around the wall's end (row 8) 4 + 2 * 7 = 18
+    env = dict(size=9, robots=2, dynamic_obstacles=0, map="empty", sense_radius=1, max_steps=50)
+    wall = torch.zeros(1, 9, 9, dtype=torch.bool)
+    wall[0, :8, 4] = True
+    sent = {}
+    for metric in ("chebyshev", "hops"):
+        world = World(EnvConfig(**env), batch_size=1, seed=0)
+        world.place(robot_pos=[[[1, 2], [1, 6]]], static=wall)
+        world.known.copy_(torch.where(wall, 2, 1).to(torch.int8))  # the whole map known
+        channel = CommChannel(limited(range=5, range_metric=metric, backend=backend), world, seed=0)
+        channel.reset(world)
+        channel.step(world, torch.ones(1, dtype=torch.bool))
+        sent[metric] = int(channel.episode_metrics()["messages_sent"].sum())
+    assert sent == {"chebyshev": 4, "hops": 0}  # 2 directed links at each of 2 exchanges
