@@ -184,6 +184,21 @@ def test_dqn__one_update_changes_parameters_and_checkpoint_reloads_identically(a
     assert torch.equal(load_dhc_net(path, algo).adv.weight, net.adv.weight)
 
 
+def test_replay_buffer__samples_follow_the_run_seed_not_numpy_global_state():
+    import numpy as np
+
+    from vorl_trl.training.dqn import _replay_buffer
+
+    def draws(seed: int, numpy_seed: int) -> list[int]:
+        rb = _replay_buffer(replace(_cfg("dhc"), seed=seed).validate())
+        rb.extend(TensorDict({"x": torch.arange(64.0), "td_error": torch.rand(64, generator=torch.Generator().manual_seed(3))}, [64]))
+        np.random.seed(numpy_seed)
+        return rb.sample()["index"].tolist()
+
+    assert draws(0, 1) == draws(0, 2)  # fails when the buffer has no generator
+    assert draws(0, 1) != draws(5, 1)
+
+
 def _run_cli(*overrides: str, run_dir: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "vorl_trl.cli.train_dhc", *overrides, f"hydra.run.dir={run_dir}"]

@@ -256,6 +256,9 @@ def _start_state(cfg: DqnTrainConfig, run_dir: Path, learner: _Learner) -> tuple
     return state, history
 
 
+REPLAY_SEED_OFFSET = 7_919  # the replay sampler's stream, apart from the actor's exploration
+
+
 def _replay_buffer(cfg: DqnTrainConfig) -> TensorDictPrioritizedReplayBuffer:
     """The prioritized replay of stored-state sequences (one item: one world, all its robots)."""
     d = cfg.dqn
@@ -264,6 +267,9 @@ def _replay_buffer(cfg: DqnTrainConfig) -> TensorDictPrioritizedReplayBuffer:
         alpha=d.alpha, beta=d.beta, eps=1e-4, priority_key="td_error",
         storage=LazyTensorStorage(max(1, d.buffer_transitions // cfg.max_robots)),
         batch_size=cfg.items_per_batch,
+        # its own stream: without a generator the sampler draws from numpy's global RNG, so a
+        # run was not reproducible from its seed (a resumed sitting restarts this stream)
+        generator=torch.Generator().manual_seed(cfg.seed + REPLAY_SEED_OFFSET),
     )  # fmt: skip
 
 
