@@ -20,7 +20,7 @@ demo: setup
 	$(BIN)/vorl-eval executor=hybrid allocator=coupled gate=warm_static runs=8 record=1 animate=1
 
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto  # pytest-xdist: one worker per core
 
 lint: setup
 	$(BIN)/ruff check vorl_trl tests

@@ -34,17 +34,30 @@ def test_commands__version_prints_the_package_version(command, monkeypatch, caps
     assert capsys.readouterr().out.strip() == f"{command} {__version__}"
 
 
+def _check_help(command: str, out: str) -> None:
+    assert out.splitlines()[0] == f"{command}: {DESCRIPTIONS[command]}"
+    assert "_schema" not in out and "allocator: auction, coupled" in out
+    assert ("+experiment: " in out) == (command == "vorl-eval")
+
+
 @pytest.mark.parametrize("command", ["vorl-eval", "vorl-train", "vorl-pretrain-gate", "vorl-probe"])
-def test_hydra_commands__help_has_a_description_and_no_schema_options(command):
+def test_hydra_commands__help_has_a_description_and_no_schema_options(command, monkeypatch, capsys):
+    # in this process (a subprocess per command costs the imports each time); the entry path
+    # through `python -m vorl_trl` is the subprocess test below
+    monkeypatch.setattr(sys, "argv", [command, "--help"])
+    with pytest.raises(SystemExit) as exit_:
+        package_main([command, "--help"])
+    assert exit_.value.code in (0, None)
+    _check_help(command, capsys.readouterr().out)
+
+
+def test_package_main__runs_a_hydra_command_in_a_fresh_interpreter():
     proc = subprocess.run(
-        [sys.executable, "-m", "vorl_trl", command, "--help"], capture_output=True, text=True,
+        [sys.executable, "-m", "vorl_trl", "eval", "--help"], capture_output=True, text=True,
         timeout=120,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
-    first = proc.stdout.splitlines()[0]
-    assert first == f"{command}: {DESCRIPTIONS[command]}"
-    assert "_schema" not in proc.stdout and "allocator: auction, coupled" in proc.stdout
-    assert ("+experiment: " in proc.stdout) == (command == "vorl-eval")
+    _check_help("vorl-eval", proc.stdout)
 
 
 def test_running_command__only_the_commands_themselves():
