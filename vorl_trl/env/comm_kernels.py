@@ -93,8 +93,8 @@ def _channel_kernel(
         snapshot = p.resync > 0 and tb % p.resync == 0 and p.bandwidth < 0
         _sense_own(s, w, p, b, tb, snapshot)
         sl = tb % S
+        _links(s, w, p, slots, work, b, sl, tb)  # first: a message no one hears is not copied
         _send(s, w, p, slots, b, sl, tb, snapshot)
-        _links(s, w, p, slots, work, b, sl, tb)
         g = (tb - p.delay) % S  # arrivals: the messages sent at t - delay
         if tb >= p.delay and slots.time[g, b] == tb - p.delay:
             _arrive(s, slots, work, b, g, tb)
@@ -116,6 +116,7 @@ def _sense_own(s, w, p, b, tb, snapshot):
     queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
     H, W = known.shape
     resync = p.resync > 0 and tb % p.resync == 0 and not snapshot
+    redundant, new = 0, 0  # counts[3], counts[4] (locals: a store per cell cost more)
     for i in range(N):
         for r in range(max(pos[i, 0] - radius, 0), min(pos[i, 0] + radius + 1, H)):
             for c in range(max(pos[i, 1] - radius, 0), min(pos[i, 1] + radius + 1, W)):
@@ -123,9 +124,8 @@ def _sense_own(s, w, p, b, tb, snapshot):
                 v = known[r, c]
                 m = maps[i, cell]
                 if m == 0:
-                    counts[4] += 1
-                    if seen[cell]:
-                        counts[3] += 1
+                    new += 1
+                    redundant += np.int64(seen[cell])
                 if m != v:
                     maps[i, cell] = v
                     if rank[i, cell] < 0:
@@ -141,34 +141,47 @@ def _sense_own(s, w, p, b, tb, snapshot):
         for r in range(max(pos[i, 0] - radius, 0), min(pos[i, 0] + radius + 1, H)):
             for c in range(max(pos[i, 1] - radius, 0), min(pos[i, 1] + radius + 1, W)):
                 seen[r * W + c] = True
+    counts[3] += redundant
+    counts[4] += new
 
 
 @numba.njit(cache=True, nogil=True)
 def _send(s, w, p, slots, b, sl, tb, snapshot):
     """2. Each robot's message into slot sl: its header and the oldest queued cells (all, or
-    `bandwidth` of them), which leave the queue; a snapshot of its map on a snapshot step."""
+    `bandwidth` of them), which leave the queue; a snapshot of its map on a snapshot step. The
+    cells of a message that no robot hears (slots.deliver, set by `_links`) leave the queue and
+    count as sent but are not copied (length 0: no one reads them)."""
     N, HW = s.maps.shape[1], s.maps.shape[2]
     maps, stamp, rank = s.maps[b], s.stamp[b], s.rank[b]
     queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
     cells, vals, stamps = slots.cell[sl, b], slots.val[sl, b], slots.stamp[sl, b]
+    deliver = slots.deliver[sl, b]
     for i in range(N):
+        heard = False
+        for j in range(N):
+            heard = heard or deliver[i, j]
         if snapshot:
-            n = _send_snapshot(maps[i], stamp[i], rank[i], queue[i], qhead[i], qlen[i], vals[i],
-                               stamps[i])  # fmt: skip
+            for e in range(qlen[i]):
+                rank[i, queue[i, (qhead[i] + e) % HW]] = -1
+            if heard:
+                n = _send_snapshot(maps[i], stamp[i], vals[i], stamps[i])
+            else:
+                n = _count_known(maps[i])
             qhead[i] = 0
             qlen[i] = 0
-            slots.len[sl, b, i] = -1
+            slots.len[sl, b, i] = -1 if heard else 0
         else:
             n = qlen[i] if p.bandwidth < 0 else min(p.bandwidth, qlen[i])
             for e in range(n):
                 cell = queue[i, qhead[i]]
                 qhead[i] = (qhead[i] + 1) % HW
-                cells[i, e] = cell
-                vals[i, e] = maps[i, cell]
-                stamps[i, e] = stamp[i, cell]
                 rank[i, cell] = -1
+                if heard:
+                    cells[i, e] = cell
+                    vals[i, e] = maps[i, cell]
+                    stamps[i, e] = stamp[i, cell]
             qlen[i] -= n
-            slots.len[sl, b, i] = n
+            slots.len[sl, b, i] = n if heard else 0
         s.counts[b, 2] += n
         slots.pos[sl, b, i, 0] = w.robot_pos[b, i, 0]
         slots.pos[sl, b, i, 1] = w.robot_pos[b, i, 1]
@@ -179,21 +192,26 @@ def _send(s, w, p, slots, b, sl, tb, snapshot):
 
 
 @numba.njit(cache=True, nogil=True)
-def _send_snapshot(maps, stamp, rank, queue, qhead, qlen, val, out):
-    """One robot's whole map [HW] as message: val, and out the stamp (-1 where unknown); its
-    queued cells leave the outbox (every queued cell is a known one, so in the message; the
-    caller empties the ring). Returns the cells sent. Widened to int32 so that LLVM
-    vectorizes the pass."""
-    HW = maps.shape[0]
-    for e in range(qlen):
-        rank[queue[(qhead + e) % HW]] = -1
+def _send_snapshot(maps, stamp, val, out):
+    """One robot's whole map [HW] as message: val, and out the stamp (-1 where unknown).
+    Returns the cells sent (the known ones). Widened to int32 so that LLVM vectorizes the
+    pass."""
     n = 0
-    for cell in range(HW):
+    for cell in range(maps.shape[0]):
         v = np.int32(maps[cell])
         val[cell] = np.int8(v)
         known = np.int32(v != 0)
         out[cell] = np.int16(np.int32(stamp[cell]) * known - (1 - known))
         n += known
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_known(maps):
+    """The known cells of one robot's map [HW] (int32 lanes: vectorized)."""
+    n = 0
+    for cell in range(maps.shape[0]):
+        n += np.int32(maps[cell] != 0)
     return n
 
 
