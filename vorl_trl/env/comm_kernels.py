@@ -57,12 +57,12 @@ ChanParams = namedtuple(
     "ChanParams", "seed purpose radius rng by_hops delay loss relay bandwidth resync"
 )
 # The message slots (CommState.slot_*): a sender's message is a list of slot_len cells
-# (cell, val, stamp), or, with len -1, a snapshot of the whole map (val, stamp per cell).
+# (cell, val, stamp); a resync snapshot is the list of the sender's known cells, in flat order.
 Slots = namedtuple("Slots", "time deliver pos goal fid val stamp cell len")
 # Per-world workspace (no allocation inside the parallel loop): best [B, HW] int32 all -1
 # between steps (a received cell's value before the step), touched / fresh [B, max(HW, N)]
-# int32, near / ok [B, N, N] bool, stack [B, N] int64, before [B, HW] int8.
-ChanWork = namedtuple("ChanWork", "best touched fresh near ok stack before")
+# int32, near / ok [B, N, N] bool, stack [B, N] int64.
+ChanWork = namedtuple("ChanWork", "best touched fresh near ok stack")
 
 
 def _channel_kernel(
@@ -70,7 +70,7 @@ def _channel_kernel(
     counts, known, robot_pos, goals, fidelity, stepped, t, world_id, episode, hops, seed, purpose,
     radius, rng, by_hops, delay, loss, relay, bandwidth, resync, slot_time, slot_deliver,
     slot_pos, slot_goal, slot_fid, slot_val, slot_stamp, slot_cell, slot_len, best, touched,
-    fresh, near, ok, stack, before,
+    fresh, near, ok, stack,
 ):  # fmt: skip
     """One channel step of every world b with stepped[b], in place. The arguments are the fields
     of ChanState, ChanWorld, ChanParams, Slots and ChanWork in order, flat (numba types a
@@ -81,15 +81,15 @@ def _channel_kernel(
     p = ChanParams(seed, purpose, radius, rng, by_hops, delay, loss, relay, bandwidth, resync)
     slots = Slots(slot_time, slot_deliver, slot_pos, slot_goal, slot_fid, slot_val, slot_stamp,
                   slot_cell, slot_len)  # fmt: skip
-    work = ChanWork(best, touched, fresh, near, ok, stack, before)
+    work = ChanWork(best, touched, fresh, near, ok, stack)
     B = s.maps.shape[0]
     S = slots.time.shape[0]
     for b in numba.prange(B):
         if not w.stepped[b]:
             continue
         tb = w.t[b]
-        # a resync step with unlimited bandwidth sends every known cell: a snapshot of the map
-        # instead of a list, the same message (every queued cell is a known one)
+        # a resync step with unlimited bandwidth sends every known cell: the list of the known
+        # cells in flat order, without the queue (the same message: every queued cell is known)
         snapshot = p.resync > 0 and tb % p.resync == 0 and p.bandwidth < 0
         _sense_own(s, w, p, b, tb, snapshot)
         sl = tb % S
@@ -148,7 +148,7 @@ def _sense_own(s, w, p, b, tb, snapshot):
 @numba.njit(cache=True, nogil=True)
 def _send(s, w, p, slots, b, sl, tb, snapshot):
     """2. Each robot's message into slot sl: its header and the oldest queued cells (all, or
-    `bandwidth` of them), which leave the queue; a snapshot of its map on a snapshot step. The
+    `bandwidth` of them), which leave the queue; its known cells on a snapshot step. The
     cells of a message that no robot hears (slots.deliver, set by `_links`) leave the queue and
     count as sent but are not copied (length 0: no one reads them)."""
     N, HW = s.maps.shape[1], s.maps.shape[2]
@@ -164,12 +164,12 @@ def _send(s, w, p, slots, b, sl, tb, snapshot):
             for e in range(qlen[i]):
                 rank[i, queue[i, (qhead[i] + e) % HW]] = -1
             if heard:
-                n = _send_snapshot(maps[i], stamp[i], vals[i], stamps[i])
+                n = _send_known(maps[i], stamp[i], cells[i], vals[i], stamps[i])
             else:
                 n = _count_known(maps[i])
             qhead[i] = 0
             qlen[i] = 0
-            slots.len[sl, b, i] = -1 if heard else 0
+            slots.len[sl, b, i] = n if heard else 0
         else:
             n = qlen[i] if p.bandwidth < 0 else min(p.bandwidth, qlen[i])
             for e in range(n):
@@ -192,17 +192,30 @@ def _send(s, w, p, slots, b, sl, tb, snapshot):
 
 
 @numba.njit(cache=True, nogil=True)
-def _send_snapshot(maps, stamp, val, out):
-    """One robot's whole map [HW] as message: val, and out the stamp (-1 where unknown).
-    Returns the cells sent (the known ones). Widened to int32 so that LLVM vectorizes the
-    pass."""
+def _send_known(maps, stamp, cells, vals, stamps):
+    """One robot's known cells of maps / stamp [HW] as a list message (cells, vals, stamps), in
+    flat order; returns their count. Reads the map 8 cells (one uint64) at a time and skips
+    the all-unknown words (3x faster than a branch-free copy of every cell)."""
+    HW = maps.shape[0]
+    full = HW - HW % 8
+    words = maps[:full].view(np.uint64)
     n = 0
-    for cell in range(maps.shape[0]):
-        v = np.int32(maps[cell])
-        val[cell] = np.int8(v)
-        known = np.int32(v != 0)
-        out[cell] = np.int16(np.int32(stamp[cell]) * known - (1 - known))
-        n += known
+    for k in range(words.shape[0]):
+        if words[k] != 0:
+            n = _known_between(maps, stamp, cells, vals, stamps, 8 * k, 8 * k + 8, n)
+    return _known_between(maps, stamp, cells, vals, stamps, full, HW, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def _known_between(maps, stamp, cells, vals, stamps, lo, hi, n):
+    """Append the known cells in [lo, hi) to the list at n; returns its new length."""
+    for cell in range(lo, hi):
+        v = maps[cell]
+        if v != 0:
+            cells[n] = cell
+            vals[n] = v
+            stamps[n] = stamp[cell]
+            n += 1
     return n
 
 
@@ -292,16 +305,9 @@ def _arrive(s, slots, work, b, g, tb):
     order (rank 3t + 2); the senders' header is kept when newer."""
     N = s.maps.shape[1]
     send = slots.time[g, b]
-    deliver, lens = slots.deliver[g, b], slots.len[g, b]
+    deliver = slots.deliver[g, b]
     for j in range(N):
-        whole = False  # a snapshot among j's messages: compare whole maps, not touched cells
-        for i in range(N):
-            if deliver[i, j] and lens[i] < 0:
-                whole = True
-        if whole:
-            _receive_maps(s, slots, work.before[b], b, g, j, tb)
-        else:
-            _receive_lists(s, slots, work, b, g, j, tb)
+        _receive_lists(s, slots, work, b, g, j, tb)
         for i in range(N):
             if deliver[i, j] and send > s.mate_time[b, j, i]:
                 s.mate_pos[b, j, i, 0] = slots.pos[g, b, i, 0]
@@ -351,60 +357,6 @@ def _receive_lists(s, slots, work, b, g, j, tb):
             _push(queue, qhead, qlen, j, order[k], HW)
 
 
-@numba.njit(cache=True, nogil=True)
-def _receive_maps(s, slots, before, b, g, j, tb):
-    """Receiver j takes the newer cells of its messages, snapshots among them (dense passes);
-    changed cells (against its map before, kept in `before` [HW]) join its outbox in flat
-    order, which is the sorted order of `_receive_lists`."""
-    N, HW = s.maps.shape[1], s.maps.shape[2]
-    maps, stamp, rank = s.maps[b, j], s.stamp[b, j], s.rank[b, j]
-    deliver, lens = slots.deliver[g, b], slots.len[g, b]
-    cells, vals, stamps = slots.cell[g, b], slots.val[g, b], slots.stamp[g, b]
-    for cell in range(HW):  # (a loop: numba's slice assignment is several times slower)
-        before[cell] = maps[cell]
-    for i in range(N):
-        if not deliver[i, j]:
-            continue
-        if lens[i] < 0:
-            _merge_snapshot(maps, stamp, vals[i], stamps[i])
-            continue
-        for e in range(lens[i]):
-            cell = cells[i, e]
-            if stamps[i, e] > stamp[cell]:
-                maps[cell] = vals[i, e]
-                stamp[cell] = stamps[i, e]
-    if _mark_changed(maps, rank, before) == 0:  # before[cell]: 1 where it joins the outbox
-        return
-    queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
-    for cell in range(HW):
-        if before[cell]:
-            rank[cell] = 3 * tb + 2
-            _push(queue, qhead, qlen, j, cell, HW)
-
-
-@numba.njit(cache=True, nogil=True)
-def _mark_changed(maps, rank, before):
-    """before [HW] (the values before) becomes 1 where maps changed and the cell is not queued
-    (rank < 0), else 0; returns their count (int32 lanes: LLVM vectorizes the pass)."""
-    n = 0
-    for cell in range(maps.shape[0]):
-        hit = np.int32(np.int32(maps[cell]) != np.int32(before[cell])) & np.int32(rank[cell] < 0)
-        before[cell] = np.int8(hit)
-        n += hit
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _merge_snapshot(maps, stamp, val, vstamp):
-    """maps / stamp [HW] take the cells of a snapshot val / vstamp [HW] that are newer (widened
-    to int32, written unconditionally: LLVM vectorizes the pass)."""
-    for cell in range(maps.shape[0]):
-        a = np.int32(vstamp[cell])
-        o = np.int32(stamp[cell])
-        stamp[cell] = np.int16(max(a, o))
-        maps[cell] = np.int8(np.int32(val[cell]) if a > o else np.int32(maps[cell]))
-
-
 channel_kernel = _dispatch(_channel_kernel, "maps", per_robot=False)
 
 
@@ -421,7 +373,6 @@ def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scrat
             near=np.zeros((B, N, N), dtype=np.bool_),
             ok=np.zeros((B, N, N), dtype=np.bool_),
             stack=np.zeros((B, N), dtype=np.int64),
-            before=np.empty((B, HW), dtype=np.int8),
             no_hops=np.zeros((1, 1, 1), dtype=np.int32),
         )
     seed, world_id, episode, t = keys
