@@ -28,11 +28,13 @@ def random_feasible(mask: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     return torch.where(mask, u, -1.0).argmax(-1)
 
 
-def run(world: World, channel: CommChannel | None, seconds: float, gen: torch.Generator) -> float:
-    """Agent-steps per second of `seconds` of stepping."""
+def run(world: World, channel: CommChannel | None, seconds: float,
+        gen: torch.Generator) -> tuple[float, float]:  # fmt: skip
+    """Agent-steps per second of `seconds` of stepping: per wall second and per CPU second of
+    this process (all its threads; steadier than wall time on a loaded machine)."""
     sync = torch.cuda.synchronize if world.device.type == "cuda" else (lambda: None)
     sync()
-    steps, start = 0, time.perf_counter()
+    steps, start, cpu = 0, time.perf_counter(), time.process_time()
     while time.perf_counter() - start < seconds:
         running = ~world.done
         world.step(random_feasible(world.action_mask(), gen))
@@ -45,7 +47,8 @@ def run(world: World, channel: CommChannel | None, seconds: float, gen: torch.Ge
                 channel.reset(world, finished)
         steps += 1
     sync()
-    return steps * world.B * world.N / (time.perf_counter() - start)
+    done = steps * world.B * world.N
+    return done / (time.perf_counter() - start), done / (time.process_time() - cpu)
 
 
 def main() -> None:
@@ -75,16 +78,22 @@ def main() -> None:
     channel.reset(limited_w)
     run(ideal_w, None, 1.0, gen)  # warm-up (numba compiles on first calls)
     run(limited_w, channel, 1.0, gen)
-    ideal, limited = [], []
+    ideal, limited, ideal_cpu, limited_cpu = [], [], [], []
     for _ in range(a.rounds):
-        ideal.append(run(ideal_w, None, a.seconds, gen))
-        limited.append(run(limited_w, channel, a.seconds, gen))
+        for rates, cpus, w, ch in ((ideal, ideal_cpu, ideal_w, None),
+                                   (limited, limited_cpu, limited_w, channel)):  # fmt: skip
+            wall, cpu = run(w, ch, a.seconds, gen)
+            rates.append(wall)
+            cpus.append(cpu)
     i, lim = statistics.median(ideal), statistics.median(limited)
+    i_cpu, lim_cpu = statistics.median(ideal_cpu), statistics.median(limited_cpu)
     print(json.dumps({
         "size": a.size, "robots": a.robots, "dynamic": a.dynamic, "batch": a.batch,
         "comm": comm.tag(), "backend": channel.backend, "device": a.device,
         "ideal_agent_steps_per_s": round(i, 1), "limited_agent_steps_per_s": round(lim, 1),
         "ratio": round(lim / i, 3), "rounds": a.rounds, "seconds": a.seconds,
+        "ideal_cpu_agent_steps_per_s": round(i_cpu, 1), "limited_cpu_agent_steps_per_s": round(lim_cpu, 1),
+        "cpu_ratio": round(lim_cpu / i_cpu, 3),
         "ideal_rounds": [round(x) for x in ideal], "limited_rounds": [round(x) for x in limited],
         "torch_threads": torch.get_num_threads(), "load_average": os.getloadavg(),
         "machine": platform.machine(),
