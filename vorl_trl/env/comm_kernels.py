@@ -57,12 +57,12 @@ ChanParams = namedtuple(
     "ChanParams", "seed purpose radius rng by_hops delay loss relay bandwidth resync"
 )
 # The message slots (CommState.slot_*): a sender's message is a list of slot_len cells
-# (cell, val, stamp), or, with len -1, a snapshot of the whole map (val, stamp per cell).
+# (cell, val, stamp); a resync snapshot is the list of the sender's known cells, in flat order.
 Slots = namedtuple("Slots", "time deliver pos goal fid val stamp cell len")
 # Per-world workspace (no allocation inside the parallel loop): best [B, HW] int32 all -1
 # between steps (a received cell's value before the step), touched / fresh [B, max(HW, N)]
-# int32, near / ok [B, N, N] bool, stack [B, N] int64, before [B, HW] int8.
-ChanWork = namedtuple("ChanWork", "best touched fresh near ok stack before")
+# int32, near / ok [B, N, N] bool, stack [B, N] int64.
+ChanWork = namedtuple("ChanWork", "best touched fresh near ok stack")
 
 
 def _channel_kernel(
@@ -70,7 +70,7 @@ def _channel_kernel(
     counts, known, robot_pos, goals, fidelity, stepped, t, world_id, episode, hops, seed, purpose,
     radius, rng, by_hops, delay, loss, relay, bandwidth, resync, slot_time, slot_deliver,
     slot_pos, slot_goal, slot_fid, slot_val, slot_stamp, slot_cell, slot_len, best, touched,
-    fresh, near, ok, stack, before,
+    fresh, near, ok, stack,
 ):  # fmt: skip
     """One channel step of every world b with stepped[b], in place. The arguments are the fields
     of ChanState, ChanWorld, ChanParams, Slots and ChanWork in order, flat (numba types a
@@ -81,20 +81,20 @@ def _channel_kernel(
     p = ChanParams(seed, purpose, radius, rng, by_hops, delay, loss, relay, bandwidth, resync)
     slots = Slots(slot_time, slot_deliver, slot_pos, slot_goal, slot_fid, slot_val, slot_stamp,
                   slot_cell, slot_len)  # fmt: skip
-    work = ChanWork(best, touched, fresh, near, ok, stack, before)
+    work = ChanWork(best, touched, fresh, near, ok, stack)
     B = s.maps.shape[0]
     S = slots.time.shape[0]
     for b in numba.prange(B):
         if not w.stepped[b]:
             continue
         tb = w.t[b]
-        # a resync step with unlimited bandwidth sends every known cell: a snapshot of the map
-        # instead of a list, the same message (every queued cell is a known one)
+        # a resync step with unlimited bandwidth sends every known cell: the list of the known
+        # cells in flat order, without the queue (the same message: every queued cell is known)
         snapshot = p.resync > 0 and tb % p.resync == 0 and p.bandwidth < 0
         _sense_own(s, w, p, b, tb, snapshot)
         sl = tb % S
+        _links(s, w, p, slots, work, b, sl, tb)  # first: a message no one hears is not copied
         _send(s, w, p, slots, b, sl, tb, snapshot)
-        _links(s, w, p, slots, work, b, sl, tb)
         g = (tb - p.delay) % S  # arrivals: the messages sent at t - delay
         if tb >= p.delay and slots.time[g, b] == tb - p.delay:
             _arrive(s, slots, work, b, g, tb)
@@ -116,6 +116,7 @@ def _sense_own(s, w, p, b, tb, snapshot):
     queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
     H, W = known.shape
     resync = p.resync > 0 and tb % p.resync == 0 and not snapshot
+    redundant, new = 0, 0  # counts[3], counts[4] (locals: a store per cell cost more)
     for i in range(N):
         for r in range(max(pos[i, 0] - radius, 0), min(pos[i, 0] + radius + 1, H)):
             for c in range(max(pos[i, 1] - radius, 0), min(pos[i, 1] + radius + 1, W)):
@@ -123,9 +124,8 @@ def _sense_own(s, w, p, b, tb, snapshot):
                 v = known[r, c]
                 m = maps[i, cell]
                 if m == 0:
-                    counts[4] += 1
-                    if seen[cell]:
-                        counts[3] += 1
+                    new += 1
+                    redundant += np.int64(seen[cell])
                 if m != v:
                     maps[i, cell] = v
                     if rank[i, cell] < 0:
@@ -141,34 +141,47 @@ def _sense_own(s, w, p, b, tb, snapshot):
         for r in range(max(pos[i, 0] - radius, 0), min(pos[i, 0] + radius + 1, H)):
             for c in range(max(pos[i, 1] - radius, 0), min(pos[i, 1] + radius + 1, W)):
                 seen[r * W + c] = True
+    counts[3] += redundant
+    counts[4] += new
 
 
 @numba.njit(cache=True, nogil=True)
 def _send(s, w, p, slots, b, sl, tb, snapshot):
     """2. Each robot's message into slot sl: its header and the oldest queued cells (all, or
-    `bandwidth` of them), which leave the queue; a snapshot of its map on a snapshot step."""
+    `bandwidth` of them), which leave the queue; its known cells on a snapshot step. The
+    cells of a message that no robot hears (slots.deliver, set by `_links`) leave the queue and
+    count as sent but are not copied (length 0: no one reads them)."""
     N, HW = s.maps.shape[1], s.maps.shape[2]
     maps, stamp, rank = s.maps[b], s.stamp[b], s.rank[b]
     queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
     cells, vals, stamps = slots.cell[sl, b], slots.val[sl, b], slots.stamp[sl, b]
+    deliver = slots.deliver[sl, b]
     for i in range(N):
+        heard = False
+        for j in range(N):
+            heard = heard or deliver[i, j]
         if snapshot:
-            n = _send_snapshot(maps[i], stamp[i], rank[i], queue[i], qhead[i], qlen[i], vals[i],
-                               stamps[i])  # fmt: skip
+            for e in range(qlen[i]):
+                rank[i, queue[i, (qhead[i] + e) % HW]] = -1
+            if heard:
+                n = _send_known(maps[i], stamp[i], cells[i], vals[i], stamps[i])
+            else:
+                n = _count_known(maps[i])
             qhead[i] = 0
             qlen[i] = 0
-            slots.len[sl, b, i] = -1
+            slots.len[sl, b, i] = n if heard else 0
         else:
             n = qlen[i] if p.bandwidth < 0 else min(p.bandwidth, qlen[i])
             for e in range(n):
                 cell = queue[i, qhead[i]]
                 qhead[i] = (qhead[i] + 1) % HW
-                cells[i, e] = cell
-                vals[i, e] = maps[i, cell]
-                stamps[i, e] = stamp[i, cell]
                 rank[i, cell] = -1
+                if heard:
+                    cells[i, e] = cell
+                    vals[i, e] = maps[i, cell]
+                    stamps[i, e] = stamp[i, cell]
             qlen[i] -= n
-            slots.len[sl, b, i] = n
+            slots.len[sl, b, i] = n if heard else 0
         s.counts[b, 2] += n
         slots.pos[sl, b, i, 0] = w.robot_pos[b, i, 0]
         slots.pos[sl, b, i, 1] = w.robot_pos[b, i, 1]
@@ -179,21 +192,39 @@ def _send(s, w, p, slots, b, sl, tb, snapshot):
 
 
 @numba.njit(cache=True, nogil=True)
-def _send_snapshot(maps, stamp, rank, queue, qhead, qlen, val, out):
-    """One robot's whole map [HW] as message: val, and out the stamp (-1 where unknown); its
-    queued cells leave the outbox (every queued cell is a known one, so in the message; the
-    caller empties the ring). Returns the cells sent. Widened to int32 so that LLVM
-    vectorizes the pass."""
+def _send_known(maps, stamp, cells, vals, stamps):
+    """One robot's known cells of maps / stamp [HW] as a list message (cells, vals, stamps), in
+    flat order; returns their count. Reads the map 8 cells (one uint64) at a time and skips
+    the all-unknown words (3x faster than a branch-free copy of every cell)."""
     HW = maps.shape[0]
-    for e in range(qlen):
-        rank[queue[(qhead + e) % HW]] = -1
+    full = HW - HW % 8
+    words = maps[:full].view(np.uint64)
     n = 0
-    for cell in range(HW):
-        v = np.int32(maps[cell])
-        val[cell] = np.int8(v)
-        known = np.int32(v != 0)
-        out[cell] = np.int16(np.int32(stamp[cell]) * known - (1 - known))
-        n += known
+    for k in range(words.shape[0]):
+        if words[k] != 0:
+            n = _known_between(maps, stamp, cells, vals, stamps, 8 * k, 8 * k + 8, n)
+    return _known_between(maps, stamp, cells, vals, stamps, full, HW, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def _known_between(maps, stamp, cells, vals, stamps, lo, hi, n):
+    """Append the known cells in [lo, hi) to the list at n; returns its new length."""
+    for cell in range(lo, hi):
+        v = maps[cell]
+        if v != 0:
+            cells[n] = cell
+            vals[n] = v
+            stamps[n] = stamp[cell]
+            n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_known(maps):
+    """The known cells of one robot's map [HW] (int32 lanes: vectorized)."""
+    n = 0
+    for cell in range(maps.shape[0]):
+        n += np.int32(maps[cell] != 0)
     return n
 
 
@@ -274,16 +305,9 @@ def _arrive(s, slots, work, b, g, tb):
     order (rank 3t + 2); the senders' header is kept when newer."""
     N = s.maps.shape[1]
     send = slots.time[g, b]
-    deliver, lens = slots.deliver[g, b], slots.len[g, b]
+    deliver = slots.deliver[g, b]
     for j in range(N):
-        whole = False  # a snapshot among j's messages: compare whole maps, not touched cells
-        for i in range(N):
-            if deliver[i, j] and lens[i] < 0:
-                whole = True
-        if whole:
-            _receive_maps(s, slots, work.before[b], b, g, j, tb)
-        else:
-            _receive_lists(s, slots, work, b, g, j, tb)
+        _receive_lists(s, slots, work, b, g, j, tb)
         for i in range(N):
             if deliver[i, j] and send > s.mate_time[b, j, i]:
                 s.mate_pos[b, j, i, 0] = slots.pos[g, b, i, 0]
@@ -333,60 +357,6 @@ def _receive_lists(s, slots, work, b, g, j, tb):
             _push(queue, qhead, qlen, j, order[k], HW)
 
 
-@numba.njit(cache=True, nogil=True)
-def _receive_maps(s, slots, before, b, g, j, tb):
-    """Receiver j takes the newer cells of its messages, snapshots among them (dense passes);
-    changed cells (against its map before, kept in `before` [HW]) join its outbox in flat
-    order, which is the sorted order of `_receive_lists`."""
-    N, HW = s.maps.shape[1], s.maps.shape[2]
-    maps, stamp, rank = s.maps[b, j], s.stamp[b, j], s.rank[b, j]
-    deliver, lens = slots.deliver[g, b], slots.len[g, b]
-    cells, vals, stamps = slots.cell[g, b], slots.val[g, b], slots.stamp[g, b]
-    for cell in range(HW):  # (a loop: numba's slice assignment is several times slower)
-        before[cell] = maps[cell]
-    for i in range(N):
-        if not deliver[i, j]:
-            continue
-        if lens[i] < 0:
-            _merge_snapshot(maps, stamp, vals[i], stamps[i])
-            continue
-        for e in range(lens[i]):
-            cell = cells[i, e]
-            if stamps[i, e] > stamp[cell]:
-                maps[cell] = vals[i, e]
-                stamp[cell] = stamps[i, e]
-    if _mark_changed(maps, rank, before) == 0:  # before[cell]: 1 where it joins the outbox
-        return
-    queue, qhead, qlen = s.queue[b], s.qhead[b], s.qlen[b]
-    for cell in range(HW):
-        if before[cell]:
-            rank[cell] = 3 * tb + 2
-            _push(queue, qhead, qlen, j, cell, HW)
-
-
-@numba.njit(cache=True, nogil=True)
-def _mark_changed(maps, rank, before):
-    """before [HW] (the values before) becomes 1 where maps changed and the cell is not queued
-    (rank < 0), else 0; returns their count (int32 lanes: LLVM vectorizes the pass)."""
-    n = 0
-    for cell in range(maps.shape[0]):
-        hit = np.int32(np.int32(maps[cell]) != np.int32(before[cell])) & np.int32(rank[cell] < 0)
-        before[cell] = np.int8(hit)
-        n += hit
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _merge_snapshot(maps, stamp, val, vstamp):
-    """maps / stamp [HW] take the cells of a snapshot val / vstamp [HW] that are newer (widened
-    to int32, written unconditionally: LLVM vectorizes the pass)."""
-    for cell in range(maps.shape[0]):
-        a = np.int32(vstamp[cell])
-        o = np.int32(stamp[cell])
-        stamp[cell] = np.int16(max(a, o))
-        maps[cell] = np.int8(np.int32(val[cell]) if a > o else np.int32(maps[cell]))
-
-
 channel_kernel = _dispatch(_channel_kernel, "maps", per_robot=False)
 
 
@@ -403,7 +373,6 @@ def channel_step(st, world, stepped: torch.Tensor, cfg, radius: int, keys, scrat
             near=np.zeros((B, N, N), dtype=np.bool_),
             ok=np.zeros((B, N, N), dtype=np.bool_),
             stack=np.zeros((B, N), dtype=np.int64),
-            before=np.empty((B, HW), dtype=np.int8),
             no_hops=np.zeros((1, 1, 1), dtype=np.int32),
         )
     seed, world_id, episode, t = keys
