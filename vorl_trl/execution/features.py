@@ -1,5 +1,5 @@
 """Gate features, batched [B, N, F]: the 8 of SPEC section 4 (`paper`, each in [0, 1]) and the
-extra ones designed with the branch probe (`vorl_trl.evaluation.probe`), chosen by
+extra ones designed with the branch probe (`vorl_trl.training.probe`), chosen by
 `gate.features` (a name of FEATURE_SETS)."""
 
 from __future__ import annotations
