@@ -24,7 +24,11 @@ def hand_world(
     batch: int = 1,
     stale_marks: str = "auto",
 ) -> World:
-    """A World whose every one of `batch` worlds holds this state (t = 1, no dynamic obstacles)."""
+    """A World whose every one of `batch` worlds starts from this state through the public
+    `World.place`: the shared map as drawn (nothing sensed on top), the true map its occupied
+    cells ('?' cells are free), the robots on their start cells (visited), t = 0, no dynamic
+    obstacles. A map without a frontier is explored: its worlds are done from the start, so a
+    test of an unfinished world draws at least one '?' next to a free cell."""
     known = known_from(rows)
     H, W = known.shape
     cfg = EnvConfig(
@@ -37,15 +41,8 @@ def hand_world(
         stale_marks=stale_marks,
     )
     world = World(cfg, batch, seed=0)
-    B = world.B
-    world.static = (known == 2).expand(B, H, W).contiguous()
-    world.known = known.expand(B, H, W).contiguous()
-    world.robot_pos = torch.tensor(robots, dtype=torch.long).expand(B, -1, 2).contiguous()
-    g = goals if goals is not None else [(-1, -1)] * len(robots)
-    world.goals = torch.tensor(g, dtype=torch.long).expand(B, -1, 2).contiguous()
-    world.t = torch.ones(B, dtype=torch.long)
-    world.done = torch.zeros(B, dtype=torch.bool)
-    world.refresh()
+    world.place(torch.tensor(robots, dtype=torch.long), static=known == 2, known=known,
+                goals=None if goals is None else torch.tensor(goals, dtype=torch.long))  # fmt: skip
     return world
 
 

@@ -24,14 +24,16 @@ TINY = dict(cnn_channels=8, res_blocks=1, hidden=16, comm_dim=8)
 
 
 def test_dhc__heuristic_channels_on_a_hand_made_world():
-    # a wall with one gap; the goal (G) at (1, 5); the robot at (3, 1)
+    # a wall with one gap; the goal (G) at (1, 5); the robot at (3, 1); (0, 6) unknown (a
+    # frontier keeps the episode going; off the paths and outside the robot's window)
     rows = [
-        ".......",
+        "......?",
         ".....G.",
         "##.####",
         ".......",
     ]
     world = hand_world([r.replace("G", ".") for r in rows], robots=[(3, 1)], goals=[(1, 5)])
+    assert not world.done.any()
     field = goal_fields(world)[0, 0]  # [H, W]
     assert field[1, 5] == 0 and field[2, 2] == 4 and field[3, 1] == 6
     h = heuristic_channels(goal_fields(world), world.robot_pos, radius=2)[0, 0]  # [4, 5, 5]

@@ -30,8 +30,7 @@ def empty_world(robots: int, size: int = 12, **kw) -> World:
 
 def test_features__hand_made_state():
     w = empty_world(3)
-    w.place(robot_pos=[[[0, 0], [0, 2], [5, 5]]])
-    w.goals[:] = torch.tensor([[[0, 3], [-1, -1], [5, 9]]])
+    w.place(robot_pos=[[[0, 0], [0, 2], [5, 5]]], goals=[[[0, 3], [-1, -1], [5, 9]]])
     dist = torch.tensor([[3, UNREACHABLE, 4]], dtype=torch.int32)
     ok = torch.tensor([[True, False, True]])
     stuck = torch.tensor([[False, True, False]])
@@ -145,7 +144,7 @@ def _oscillating(oscillation_from: str, steps: int = 8) -> tuple[list[list[int]]
                                recovery_mode="reactive", recovery_steps=20)  # fmt: skip
     hyb = HybridExecutor(cfg, gate, Stay(0))
     hyb.reset(world)
-    goals = Alternating([[(0, 7), (3, 4)], [(0, 0), (1, 7)]])  # hand worlds start at t = 1
+    goals = Alternating([[(0, 0), (1, 7)], [(0, 7), (3, 4)]])  # hand worlds start at t = 0
     branches = []
     for _ in range(steps):
         out = decide(world, goals, hyb)
@@ -186,7 +185,8 @@ def test_rule__planner_with_reactive_fallback():
     assert ((branch == PLANNER) | (branch == REACTIVE)).all() and (branch == PLANNER).any()
     # robot 0's goal is walled off (no path: the reactive branch, here a policy that stays),
     # robot 1's is the cell to its right (the planner moves it right)
-    world = hand_world(["..#..", "..#.."], [(0, 0), (1, 0)], [(0, 4), (1, 1)])
+    world = hand_world(["..#..", "..#.?"], [(0, 0), (1, 0)], [(0, 4), (1, 1)])  # (1,4): a frontier
+    assert not world.done.any()
     rule = RuleExecutor(RuleExecutorConfig(), Stay(0))
     rule.reset(world)
     out = rule.act(world)

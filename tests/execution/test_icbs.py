@@ -340,8 +340,9 @@ def test_icbs_executor__never_sends_a_masked_move():
 
     from tests.hand_worlds import hand_world
 
-    rows = ["#####", "..#..", "#####"]
+    rows = ["#####", "..#..", "####?"]  # (2,4) unknown: a frontier keeps the episode going
     world = hand_world(rows, [(1, 1)], [(1, 4)])
+    assert not world.done.any()
     world.static[:, 1, 2] = False  # (1, 2) is a dynamic obstacle's mark, not a wall
     stale = torch.zeros_like(world.static)
     stale[:, 1, 2] = True

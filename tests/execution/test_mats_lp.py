@@ -32,8 +32,9 @@ def _flat_net() -> EpomPolicy:
     [((3, 3), (3, 8), 4), ((3, 8), (3, 3), 3), ((1, 5), (6, 5), 2), ((6, 5), (1, 5), 1)],
 )
 def test_mats_lp__one_robot_open_map_takes_the_shortest_path_move(robot, goal, action):
-    rows = ["." * 10] * 8
+    rows = ["." * 10] * 7 + ["?" + "." * 9]  # (7,0) unknown: a frontier off every shortest path
     world = hand_world(rows, [robot], [goal])
+    assert not world.done.any()
     ex = MatsLpExecutor(MatsLpExecutorConfig(expansions=60), net=_flat_net())
     out = ex.act(world)
     assert int(out.actions[0, 0]) == action
@@ -41,8 +42,9 @@ def test_mats_lp__one_robot_open_map_takes_the_shortest_path_move(robot, goal, a
 
 def test_mats_lp__search_beats_a_flat_prior_around_a_wall():
     """The goal is behind a wall: the straight move gains nothing, the detour does."""
-    rows = ["......", ".####.", "......"]
+    rows = ["......", ".####.", "......", "?#####"]  # (3,0) unknown: a frontier off the paths
     world = hand_world(rows, [(0, 2)], [(2, 2)])
+    assert not world.done.any()
     ex = MatsLpExecutor(MatsLpExecutorConfig(expansions=120), net=_flat_net())
     assert int(ex.act(world).actions[0, 0]) in (3, 4)  # left or right, both are shortest
 
@@ -107,8 +109,9 @@ class _PriorIntoTheWall(torch.nn.Module):
 def test_mats_lp__a_prior_on_a_masked_move_never_sends_it():
     """The wall above the robot masks `up`; the prior wants `up` anyway: the search gives a
     masked action no prior (so no visit) and the feasibility filter would catch it."""
-    rows = ["......", "..#...", "......"]
+    rows = ["......", "..#...", "......", "?#####"]  # (3,0) unknown: a frontier off the paths
     world = hand_world(rows, [(2, 2)], [(0, 2)])
+    assert not world.done.any()
     assert not bool(world.action_mask()[0, 0, 1])
     ex = MatsLpExecutor(MatsLpExecutorConfig(expansions=60), net=_PriorIntoTheWall())
     out = ex.act(world)

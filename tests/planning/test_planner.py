@@ -50,8 +50,9 @@ def test_executor__follows_a_shortest_path_to_the_goal():
 
 
 def test_plan_step__no_path_or_no_goal_stays_with_ok_false():
-    rows = ["..#..", "..#..", "..#.."]
+    rows = ["?.#..", "..#..", "..#.."]  # (0,0) unknown: a frontier keeps the episode going
     world = hand_world(rows, [(1, 0), (0, 1)], [(1, 4), (-1, -1)])
+    assert not world.done.any()
     actions, ok, d = plan_step(world)
     assert actions.tolist() == [[0, 0]] and ok.tolist() == [[False, False]]
     assert d.tolist() == [[UNREACHABLE, UNREACHABLE]]
@@ -65,7 +66,9 @@ def test_plan_step__unknown_and_occupied_cells_are_not_traversed():
 
 
 def test_plan_step__ties_broken_by_action_order():
-    world = hand_world(["....."] * 5, [(2, 2), (4, 4), (0, 4)], [(0, 0), (0, 0), (4, 0)])
+    # the row of walls with one unknown cell below keeps the episode going, off every path
+    world = hand_world(["....."] * 5 + ["?####"], [(2, 2), (4, 4), (0, 4)], [(0, 0), (0, 0), (4, 0)])
+    assert not world.done.any()
     actions, _, _ = plan_step(world)
     # (2,2)->(0,0): up and left both closer -> up (1); (4,4)->(0,0): up; (0,4)->(4,0): down (2)
     assert actions.tolist() == [[1, 1, 2]]
@@ -84,21 +87,24 @@ def test_moves_from_distances__strictly_smaller_first_in_order():
 
 
 def test_avoid_robots__teammate_within_sense_radius_is_blocked():
-    rows = [".....", ".....", "....."]
+    rows = [".....", ".....", ".....", "####?"]  # (3,4) unknown: a frontier off every path
     # robot 0 at (1,0) to (1,2); robot 1 stands at (1,1), right in the way
     world = hand_world(rows, [(1, 0), (1, 1)], [(1, 2), (1, 1)], sense_radius=1)
+    assert not world.done.any()
     plain, _, d_plain = plan_step(world, avoid_robots=False)
     avoid, ok, d_avoid = plan_step(world, avoid_robots=True)
     assert plain[0, 0] == 4 and d_plain[0, 0] == 2  # straight through the teammate's cell
     assert avoid[0, 0] == 1 and ok[0, 0] and d_avoid[0, 0] == 4  # around it (up first)
     # in a corridor there is no way around: no path
-    corridor = hand_world([".....", "#####"], [(0, 0), (0, 1)], [(0, 4), (0, 1)])
+    corridor = hand_world([".....", "####?"], [(0, 0), (0, 1)], [(0, 4), (0, 1)])
+    assert not corridor.done.any()
     _, ok, _ = plan_step(corridor, avoid_robots=True)
     assert ok.tolist() == [[False, True]]
 
 
 def test_avoid_robots__far_teammates_are_ignored():
-    world = hand_world([".......", "#######"], [(0, 0), (0, 5)], [(0, 6), (0, 5)], sense_radius=1)
+    world = hand_world([".......", "######?"], [(0, 0), (0, 5)], [(0, 6), (0, 5)], sense_radius=1)
+    assert not world.done.any()
     _, ok, d = plan_step(world, avoid_robots=True)
     assert ok[0, 0] and d[0, 0] == 6  # teammate 5 cells away, beyond R_s = 1
 
@@ -144,8 +150,8 @@ def test_goal_distances__numba_equals_torch(seed, radius):
 
 
 def test_plan_step__done_worlds_do_nothing():
-    world = hand_world([".....", "....."], [(0, 0)], [(0, 4)])
-    world.done[:] = True
+    world = hand_world([".....", "....."], [(0, 0)], [(0, 4)])  # every cell known: explored
+    assert world.done.all() and world.success.all()
     actions, ok, _ = plan_step(world)
     assert actions.tolist() == [[0]] and ok.tolist() == [[False]]
 

@@ -111,7 +111,9 @@ def test_dhc_reward__published_values():
 def test_pico_labels__progress_in_the_planners_joint_move_is_priority():
     from tests.hand_worlds import hand_world
 
-    world = hand_world(["......", "######"], robots=[(0, 0), (0, 2), (0, 5)], goals=[(0, 3), (0, 0), (0, 5)])
+    # (1, 5) unknown: a frontier keeps the episode going, off every path
+    world = hand_world(["......", "#####?"], robots=[(0, 0), (0, 2), (0, 5)], goals=[(0, 3), (0, 0), (0, 5)])
+    assert not world.done.any()
 
     class Planner:  # robot 0 moves right (closer), robot 1 waits, robot 2 stays on its goal
         def act(self, w):

@@ -177,9 +177,15 @@ class World:
         dyn_pos: torch.Tensor | None = None,
         dyn_heading: torch.Tensor | None = None,
         static: torch.Tensor | None = None,
+        known: torch.Tensor | None = None,
+        goals: torch.Tensor | None = None,
     ) -> None:
         """Start every world from a hand-made state (tests, scripted scenes): positions
-        [B, N, 2] / [B, D, 2], headings [B, D], static [B, H, W]; the episode restarts at t = 0."""
+        [B, N, 2] / [B, D, 2], headings [B, D], static [B, H, W]; the episode restarts at t = 0.
+        `known` [B, H, W] int8 (0 unknown, 1 free, 2 occupied): the shared map to start from,
+        taken as it is (what the robots would sense at t = 0 is not added); default: what they
+        sense. `goals` [B, N, 2]: the robots' goals (default none, (-1, -1)). Each input may
+        leave out leading dimensions (one state for every world)."""
         dev = self.device
         # copy_ into the state tensors: an expanded input is never aliased (at B = 1 an
         # expand + contiguous would be the caller's own tensor, and reset would overwrite it).
@@ -198,13 +204,19 @@ class World:
         self.coverage.zero_()
         self.known.zero_()
         self.goals.fill_(-1)
-        self._start(everything)
+        for name, value in (("known", known), ("goals", goals)):
+            if value is not None:
+                state = getattr(self, name)
+                state.copy_(torch.as_tensor(value, dtype=state.dtype, device=dev).expand_as(state))
+        self._start(everything, sense=known is None)
 
-    def _start(self, mask: torch.Tensor) -> None:
-        """Sense the start of the worlds in mask [B], mark the start cells visited."""
-        dyn.sense(
-            self.known, self.static, self.dyn_pos, self.robot_pos, self.cfg.sense_radius, mask
-        )
+    def _start(self, mask: torch.Tensor, sense: bool = True) -> None:
+        """Sense the start of the worlds in mask [B] (unless not `sense`: the map is given),
+        mark the start cells visited."""
+        if sense:
+            dyn.sense(
+                self.known, self.static, self.dyn_pos, self.robot_pos, self.cfg.sense_radius, mask
+            )
         self._mark_visited(mask)
         self.refresh()
         self.coverage[:, 0] = torch.where(mask, self.known_fraction(), self.coverage[:, 0])
