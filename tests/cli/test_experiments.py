@@ -145,6 +145,18 @@ def test_experiment__table1_baseline_alone(monkeypatch, capsys, tmp_path):
     assert "0.85 ± 0.09" in (tmp_path / "table.md").read_text()  # the paper's 40x40 D=8 row
 
 
+def test_experiment__plots_a_metric_no_run_has(monkeypatch, capsys, tmp_path):
+    """EL is over successful runs: with none (3 steps cannot explore a 40x40 map) its panel has
+    no finite point, and the log-scaled D axis must not stop the run after the tables."""
+    code, out, err = _main(monkeypatch, capsys, "+experiment=table1", "runs=2", "env.max_steps=3",
+                           'experiment.select=["VORL-A*","map=40x40, 4 robots"]', "progress=false",
+                           f"hydra.run.dir={tmp_path}")  # fmt: skip
+    assert code == 0, err
+    rows = _rows(tmp_path / "results.csv")
+    assert len(rows) == 4 and all(float(r["sr_mean"]) == 0.0 for r in rows)
+    assert (tmp_path / "table1.png").is_file()
+
+
 def test_experiment__unknown_preset_lists_the_valid_ones(monkeypatch, capsys):
     code, _, err = _main(monkeypatch, capsys, "+experiment=tabel1")
     assert code == 2 and len(err.strip().splitlines()) == 1

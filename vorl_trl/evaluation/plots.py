@@ -78,6 +78,7 @@ def plot_curves(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -
         for c, key in enumerate(keys):
             m = METRICS[key]
             ax = fig.add_subplot(len(facets), len(keys), r * len(keys) + c + 1)
+            drawn = False  # a finite point on these axes (EL has none when no run succeeded)
             for j, lv in enumerate(lines):
                 pts = [s for s in settings
                        if (fv is None or s.labels[facet] == fv) and (lv is None or s.labels[series] == lv)]  # fmt: skip
@@ -92,7 +93,10 @@ def plot_curves(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -
                     hi = np.minimum(hi, 1.0)
                 ax.plot(xs, mean, "o-", color=f"C{j % 10}", label=lv or "")
                 ax.fill_between(xs, lo, hi, color=f"C{j % 10}", alpha=0.2, linewidth=0)
-            if (
+                drawn = drawn or bool(np.isfinite(mean).any())
+            if not drawn:
+                ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
+            elif (
                 len(set(s.values[x_axis] for s in settings)) > 2
                 and min(s.values[x_axis] for s in settings) > 0
             ):
