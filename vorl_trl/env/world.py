@@ -187,27 +187,20 @@ class World:
         sense. `goals` [B, N, 2]: the robots' goals (default none, (-1, -1)). Each input may
         leave out leading dimensions (one state for every world)."""
         dev = self.device
+        for name in ("t", "collisions", "blocked", "dyn_phase", "coverage", "known"):
+            getattr(self, name).zero_()
+        for name in ("done", "success", "visited"):
+            getattr(self, name).fill_(False)
+        self.goals.fill_(-1)
         # copy_ into the state tensors: an expanded input is never aliased (at B = 1 an
         # expand + contiguous would be the caller's own tensor, and reset would overwrite it).
         given = {"static": static, "robot_pos": robot_pos, "dyn_pos": dyn_pos,
-                 "dyn_heading": dyn_heading}  # fmt: skip
+                 "dyn_heading": dyn_heading, "known": known, "goals": goals}  # fmt: skip
         for name, value in given.items():
             if value is not None:
                 state = getattr(self, name)
                 state.copy_(torch.as_tensor(value, dtype=state.dtype, device=dev).expand_as(state))
         everything = torch.ones(self.B, dtype=torch.bool, device=dev)
-        for name in ("t", "collisions", "blocked"):
-            getattr(self, name).zero_()
-        for name in ("done", "success", "visited"):
-            getattr(self, name).fill_(False)
-        self.dyn_phase.zero_()
-        self.coverage.zero_()
-        self.known.zero_()
-        self.goals.fill_(-1)
-        for name, value in (("known", known), ("goals", goals)):
-            if value is not None:
-                state = getattr(self, name)
-                state.copy_(torch.as_tensor(value, dtype=state.dtype, device=dev).expand_as(state))
         self._start(everything, sense=known is None)
 
     def _start(self, mask: torch.Tensor, sense: bool = True) -> None:
