@@ -14,9 +14,9 @@ steps a channel after each sensing update of the world (`CommChannel.step`):
    systems: without it, a lost message or a teammate out of range misses those cells for good);
 3. links: robot j hears robot i when their distance is <= `range` (null: any): Chebyshev
    (`range_metric=chebyshev`) or the BFS steps between their cells over the known-free cells of
-   the team's known map (`hops`: a wall between them lengthens it), and the link is not lost: keyed_uniform(seed, world, episode, t, i, j, purpose) >= `loss`, so
-   every method meets the same losses whatever the batch; with `relay`, over any chain of such
-   links within the step;
+   the team's known map (`hops`: a wall between them lengthens it), and the link is not lost:
+   keyed_uniform(seed, world, episode, t, i, j, purpose) >= `loss`, so every method meets the
+   same losses whatever the batch; with `relay`, over any chain of such links within the step;
 4. a message sent at t arrives at t + `delay` exactly; the receiver takes a cell when its stamp
    is newer than its own (the newest sender wins; equal stamps carry equal values, the truth at
    that step), and a cell whose value changed joins the receiver's outbox (maps are gossiped).
