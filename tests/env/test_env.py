@@ -258,3 +258,32 @@ def test_goals__due_kernel_equals_the_tensor_rule():
         assert torch.equal(due, provider.due(ref)), step
         mixed += bool(due.any() and not due.all())
     assert mixed >= 6  # steps where some robots are due and some are not
+
+
+def test_env__new_cell_reward_pays_each_robots_first_seen_cells():
+    """env.reward.new_cell: per robot, new_cell x the cells of its window (around its cell
+    after the step) that the shared map held as unknown before the step; other terms off."""
+    from vorl_trl.env.config import RewardConfig
+
+    reward = RewardConfig(goal=0.0, step=0.0, no_move=0.0, collision=0.0, new_cell=0.5)
+    env = make_env(size=16, robots=3, dynamic_obstacles=2, batch_size=2, seed=3, reward=reward)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+    paid = 0.0
+    for _ in range(6):
+        w = env.world
+        unknown = (w.known == 0).clone()  # [B, H, W] before the step
+        active = ~w.done
+        td["agents", "action"] = torch.randint(0, 5, (2, 3), generator=gen)
+        td = env.step(td)
+        R = w.cfg.sense_radius
+        expect = torch.zeros(2, 3)
+        for b in range(2):
+            for i in range(3):
+                r, c = w.robot_pos[b, i].tolist()
+                expect[b, i] = unknown[b, max(r - R, 0) : r + R + 1, max(c - R, 0) : c + R + 1].sum()
+        got = td["next", "agents", "reward"].squeeze(-1)
+        assert torch.equal(got, 0.5 * expect * active.unsqueeze(1)), (got, expect)
+        paid += float(got.sum())
+        td = td["next"]
+    assert paid > 0  # the windows met unknown cells, so the term was exercised

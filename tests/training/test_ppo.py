@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -22,7 +23,7 @@ from vorl_trl.training.config import (
     TrainEvalConfig,
 )
 from vorl_trl.training.envs import make_train_env
-from vorl_trl.training.ppo import load_checkpoint, train
+from vorl_trl.training.ppo import _better, load_checkpoint, train
 
 # the 7x7 window (R_obs = R_s = 3) and small convolutions these tests were written for
 SMALL = {"obs_radius": 3, "conv_channels": [8, 16], "conv_strides": []}
@@ -312,3 +313,50 @@ def test_init_weights__the_shipped_asset_loads(tmp_path):
     load_weights(EpomPolicy(PolicyConfig(**{**shipped.cfg.__dict__, "stale_marks": "passable"})), default_checkpoint())
     with pytest.raises(ConfigError, match="holds a policy"):
         load_weights(EpomPolicy(PolicyConfig(**{**shipped.cfg.__dict__, "hidden": 64})), default_checkpoint())
+
+
+def test_evaluate_policy__fixed_worlds_meet_the_same_worlds_and_counts_report_apart():
+    from vorl_trl.training.ppo import evaluate_policy
+
+    cfg = tiny_config()
+    cfg.eval = TrainEvalConfig(num_envs=3, max_steps=8, dynamic_obstacles=[0, 3])
+    torch.manual_seed(0)
+    net = EpomPolicy(cfg.policy)
+    fresh = [evaluate_policy(cfg, net, world_offset=k) for k in (0, 40)]
+    assert fresh[0]["eval/coverage"] != fresh[1]["eval/coverage"]  # other worlds
+    cfg.eval.fixed_worlds = True
+    fixed = [evaluate_policy(cfg, net, world_offset=k) for k in (0, 40)]
+    assert fixed[0] == fixed[1] == fresh[0]
+    assert {"eval/success_rate_d0", "eval/success_rate_d3"} <= fixed[0].keys()
+    cfg.eval.dynamic_obstacles = [3]
+    one = evaluate_policy(cfg, net)
+    cfg.eval.dynamic_obstacles = [0]
+    zero = evaluate_policy(cfg, net)
+    assert fixed[0]["eval/coverage"] == pytest.approx((one["eval/coverage"] + zero["eval/coverage"]) / 2)
+
+
+def test_train__keep_best_and_keep_checkpoints(tmp_path):
+    cfg = tiny_config(512)
+    cfg.eval = TrainEvalConfig(every_frames=128, num_envs=2, max_steps=24, fixed_worlds=True)
+    cfg.logger = LoggerConfig(tensorboard=False, progress_bar=False, keep_best=True,
+                              keep_checkpoints=True, checkpoint_every_frames=256)  # fmt: skip
+    train(cfg, tmp_path)
+    names = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert names == ["best.pt", "frames_256.pt", "frames_512.pt", "last.pt"]
+    rows = [h for h in json.loads((tmp_path / "metrics.json").read_text())["history"]
+            if "eval/success_rate" in h]  # fmt: skip
+    assert len(rows) == 4
+    top = max(rows, key=lambda r: (r["eval/success_rate"], -r["eval/el_all"], -r["frames"]))
+    best = load_checkpoint(tmp_path / "checkpoints" / "best.pt")
+    assert best["frames"] == top["frames"]
+    if top["frames"] in (256, 512):  # best.pt holds the weights of that evaluation's checkpoint
+        kept = load_checkpoint(tmp_path / "checkpoints" / f"frames_{top['frames']}.pt")
+        assert all(torch.equal(best["policy"][k], kept["policy"][k]) for k in best["policy"])
+    # the rule: the higher SR, then the lower el_all; a full tie keeps the earlier
+    row = lambda sr, el: {"eval/success_rate": sr, "eval/el_all": el}  # noqa: E731
+    assert _better(row(0.5, 90), row(0.25, 10)) and _better(row(0.5, 9), row(0.5, 10))
+    assert not _better(row(0.5, 11), row(0.5, 10)) and not _better(row(0.5, 10), row(0.5, 10))
+    with pytest.raises(ConfigError, match="keep_best=true needs eval.fixed_worlds"):
+        replace(tiny_config(), logger=LoggerConfig(keep_best=True)).validate()
+    with pytest.raises(ConfigError, match="eval.dynamic_obstacles must be >= 0"):
+        replace(tiny_config(), eval=TrainEvalConfig(dynamic_obstacles=[-1])).validate()

@@ -79,6 +79,9 @@ class RewardConfig:
     step: float = -0.0001  # every step
     no_move: float = -0.0002  # a step that did not change the robot's cell (blocked or stay)
     collision: float = -0.1  # robot-dynamic-obstacle collision
+    # per cell of the robot's sensing window that no robot had seen before this step (the
+    # team's new coverage, StepInfo.new_cells); 0 (default) leaves the EPOM reward as it was
+    new_cell: float = 0.0
 
 
 # The `env` group: EnvConfig (`env=default`) and the presets below it.

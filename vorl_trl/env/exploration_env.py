@@ -153,7 +153,7 @@ class ExplorationEnv(EnvBase):
         fidelity = tensordict.get(("agents", "fidelity"), None)
         active = ~w.done
         info = w.step(actions)
-        reward = shaped_reward(self.cfg.reward, info.reached, info.moved, info.collision)
+        reward = shaped_reward(self.cfg.reward, info.reached, info.moved, info.collision, info.new_cells)
         reward = reward * active.unsqueeze(1)
         self.goal_provider.update(w, fidelity)
         out = self._observe(info.reached)
@@ -166,15 +166,21 @@ class ExplorationEnv(EnvBase):
 
 
 def shaped_reward(
-    cfg: RewardConfig, reached: torch.Tensor, moved: torch.Tensor, collision: torch.Tensor
+    cfg: RewardConfig,
+    reached: torch.Tensor,
+    moved: torch.Tensor,
+    collision: torch.Tensor,
+    new_cells: torch.Tensor,
 ) -> torch.Tensor:
-    """EPOM-like per-robot reward [B, N] (README: reward shaping)."""
-    return (
+    """EPOM-like per-robot reward [B, N] (README: reward shaping), plus `new_cell` per cell
+    of new team coverage in the robot's window (off by default)."""
+    reward = (
         cfg.goal * reached.float()
         + cfg.step
         + cfg.no_move * (~moved).float()
         + cfg.collision * collision.float()
     )
+    return reward + cfg.new_cell * new_cells.float() if cfg.new_cell else reward
 
 
 def make_env(

@@ -69,12 +69,20 @@ class ShapingConfig:
 
 @dataclass
 class TrainEvalConfig:
-    """Periodic deterministic rollouts on fresh training-distribution worlds (seed < 10 000)."""
+    """Periodic deterministic rollouts on training-distribution worlds (seed < 10 000).
+
+    `fixed_worlds`: every evaluation meets the same `num_envs` worlds (default: fresh worlds
+    each time), so that evaluations compare checkpoints and `logger.keep_best` can rank them.
+    `dynamic_obstacles`: evaluate at each of these obstacle counts (`num_envs` worlds each) and
+    report the mean with an `eval/success_rate_d<D>` per count; empty: `env.dynamic_obstacles`.
+    """
 
     every_frames: int = 2_000_000  # 0: only at the end
     num_envs: int = 4
     max_steps: int | None = None  # None: full episodes (T_max)
     seed: int = TRAIN_EVAL_SEED
+    fixed_worlds: bool = False
+    dynamic_obstacles: list[int] = field(default_factory=list)
 
 
 PROGRESS_BAR = {"auto": None, "true": True, "always": True, "false": False, "never": False}
@@ -101,6 +109,12 @@ class LoggerConfig:
     # checkpoints/last.pt every this many frames, and always at the end and at SIGTERM /
     # Ctrl-C; None: every 10 % of collector.total_frames, at most 2M (`checkpoint_every`)
     checkpoint_every_frames: int | None = None
+    # also keep each of those checkpoints as checkpoints/frames_<frames>.pt
+    keep_checkpoints: bool = False
+    # checkpoints/best.pt: the weights of the evaluation with the highest success rate (ties:
+    # the lower el_all, then the earlier). Needs eval.fixed_worlds, so that every evaluation
+    # meets the same worlds: the SR of fresh worlds does not rank checkpoints.
+    keep_best: bool = False
 
     def show_progress_bar(self, stream) -> bool:
         """Whether to draw the bar on `stream` (auto: only on a terminal)."""
@@ -194,6 +208,15 @@ class TrainConfig:
             raise ConfigError(
                 f"training seeds must be in [0, {EVAL_SEED}) (evaluation uses >= {EVAL_SEED})"
             )
+        if self.logger.keep_best and not (self.eval.fixed_worlds and self.eval.every_frames):
+            raise ConfigError(
+                "logger.keep_best=true needs eval.fixed_worlds=true and eval.every_frames > 0 "
+                "(checkpoints are ranked by their SR on the same worlds)"
+            )
+        for d in self.eval.dynamic_obstacles:
+            if d < 0:
+                raise ConfigError(f"eval.dynamic_obstacles must be >= 0, got {d}")
+            replace(self.env, dynamic_obstacles=int(d)).validate()
         cur = self.curriculum
         if cur.iterations_per_stage < 1:
             raise ConfigError(

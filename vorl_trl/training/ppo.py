@@ -146,12 +146,22 @@ def grow_input_channels(ckpt: dict, net: EpomPolicy, params: list[torch.Tensor])
 # ---------------------------------------------------------------------- evaluation
 @torch.no_grad()
 def evaluate_policy(cfg: TrainConfig, net: EpomPolicy, world_offset: int = 0) -> dict[str, float]:
-    """Deterministic rollouts (argmax) of `eval.num_envs` fresh training-distribution worlds,
-    the evaluator's loop (`vorl_trl.execution.loop`); SPEC section 2 metrics averaged."""
-    world = World(
-        cfg.env, cfg.eval.num_envs, seed=cfg.eval.seed, device=cfg.device, world_offset=world_offset
-    )
-    goals = make_goal_provider(cfg.allocator, cfg.env)
+    """Deterministic rollouts (argmax) of `eval.num_envs` training-distribution worlds (the same
+    ones each time with `eval.fixed_worlds`), the evaluator's loop (`vorl_trl.execution.loop`);
+    SPEC section 2 metrics averaged. With `eval.dynamic_obstacles`, `eval.num_envs` worlds at
+    each count: the means over all, and `eval/success_rate_d<D>` per count."""
+    counts = cfg.eval.dynamic_obstacles or [cfg.env.dynamic_obstacles]
+    offset = 0 if cfg.eval.fixed_worlds else world_offset
+    rows = [_evaluate_at(replace(cfg.env, dynamic_obstacles=int(d)), cfg, net, offset) for d in counts]
+    out = {k: sum(r[k] for r in rows) / len(rows) for k in rows[0]}
+    if cfg.eval.dynamic_obstacles:
+        out.update({f"eval/success_rate_d{d}": r["eval/success_rate"] for d, r in zip(counts, rows, strict=True)})
+    return out
+
+
+def _evaluate_at(env_cfg, cfg: TrainConfig, net: EpomPolicy, world_offset: int) -> dict[str, float]:
+    world = World(env_cfg, cfg.eval.num_envs, seed=cfg.eval.seed, device=cfg.device, world_offset=world_offset)
+    goals = make_goal_provider(cfg.allocator, env_cfg)
     executor = RlExecutor(net=net, device=cfg.device)
     executor.reset(world)
     steps = cfg.eval.max_steps or world.T
@@ -172,6 +182,13 @@ def evaluate_policy(cfg: TrainConfig, net: EpomPolicy, world_offset: int = 0) ->
         "eval/collisions_per_robot_step": (m["collisions"].sum() / robot_steps).item(),
         "eval/goal_reach_rate": (reached / robot_steps).item(),
     }
+
+
+def _better(row: dict, best: dict | None) -> bool:
+    """Whether evaluation `row` beats `best` for logger.keep_best: the higher success rate,
+    then the lower el_all (an earlier evaluation wins a full tie)."""
+    return best is None or (row["eval/success_rate"], -row["eval/el_all"]) > (
+        best["eval/success_rate"], -best["eval/el_all"])
 
 
 # ---------------------------------------------------------------------- training
@@ -274,6 +291,10 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     bar = tqdm(total=cfg.collector.total_frames, initial=frames, unit="frame", unit_scale=True,
                disable=not cfg.logger.show_progress_bar(sys.stderr), dynamic_ncols=True)  # fmt: skip
     start_frames, wall0 = frames, time.perf_counter()
+    best = None  # the best evaluation so far (logger.keep_best; a resumed run's history counts)
+    for h in history:
+        if "eval/success_rate" in h and _better(h, best):
+            best = h
     next_eval = _next_multiple(frames, cfg.eval.every_frames)
     next_ckpt = _next_multiple(frames, cfg.checkpoint_every())
     total_iters = (cfg.collector.total_frames - frames) // cfg.collector.frames_per_batch
@@ -329,8 +350,13 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         history.append(row)
         _log_row(row, writer)
         _write_metrics(run_dir, cfg, history, frames, start_frames, wall0)
+        if cfg.logger.keep_best and "eval/success_rate" in row and _better(row, best):
+            best = row
+            save_checkpoint(ckpt_path.with_name("best.pt"), net, optim, frames, iteration, cfg)
         if done or frames >= next_ckpt:
             save_checkpoint(ckpt_path, net, optim, frames, iteration, cfg)
+            if cfg.logger.keep_checkpoints:
+                save_checkpoint(ckpt_path.with_name(f"frames_{frames}.pt"), net, optim, frames, iteration, cfg)
             saved = True
             next_ckpt = _next_multiple(frames, cfg.checkpoint_every())
         bar.update(batch_frames)
