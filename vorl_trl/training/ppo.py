@@ -184,6 +184,28 @@ def _evaluate_at(env_cfg, cfg: TrainConfig, net: EpomPolicy, world_offset: int) 
     }
 
 
+def _save(cfg, ckpt_path: Path, net, optim, frames, iteration, row, best, periodic) -> dict | None:
+    """An iteration's checkpoints: best.pt when evaluation `row` beats `best` (logger.keep_best),
+    and when `periodic` last.pt, with a frames_<frames>.pt copy (logger.keep_checkpoints).
+    Returns the best evaluation so far."""
+    if cfg.logger.keep_best and "eval/success_rate" in row and _better(row, best):
+        best = row
+        save_checkpoint(ckpt_path.with_name("best.pt"), net, optim, frames, iteration, cfg)
+    if periodic:
+        save_checkpoint(ckpt_path, net, optim, frames, iteration, cfg)
+        if cfg.logger.keep_checkpoints:
+            save_checkpoint(ckpt_path.with_name(f"frames_{frames}.pt"), net, optim, frames, iteration, cfg)
+    return best
+
+
+def _best(evaluations: list[dict]) -> dict | None:
+    """The best of `evaluations` by `_better` (the earliest of equals); None when empty."""
+    best = None
+    for row in evaluations:
+        best = row if _better(row, best) else best
+    return best
+
+
 def _better(row: dict, best: dict | None) -> bool:
     """Whether evaluation `row` beats `best` for logger.keep_best: the higher success rate,
     then the lower el_all (an earlier evaluation wins a full tie)."""
@@ -291,10 +313,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     bar = tqdm(total=cfg.collector.total_frames, initial=frames, unit="frame", unit_scale=True,
                disable=not cfg.logger.show_progress_bar(sys.stderr), dynamic_ncols=True)  # fmt: skip
     start_frames, wall0 = frames, time.perf_counter()
-    best = None  # the best evaluation so far (logger.keep_best; a resumed run's history counts)
-    for h in history:
-        if "eval/success_rate" in h and _better(h, best):
-            best = h
+    best = _best([h for h in history if "eval/success_rate" in h])  # a resumed run's counts
     next_eval = _next_multiple(frames, cfg.eval.every_frames)
     next_ckpt = _next_multiple(frames, cfg.checkpoint_every())
     total_iters = (cfg.collector.total_frames - frames) // cfg.collector.frames_per_batch
@@ -350,13 +369,9 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         history.append(row)
         _log_row(row, writer)
         _write_metrics(run_dir, cfg, history, frames, start_frames, wall0)
-        if cfg.logger.keep_best and "eval/success_rate" in row and _better(row, best):
-            best = row
-            save_checkpoint(ckpt_path.with_name("best.pt"), net, optim, frames, iteration, cfg)
-        if done or frames >= next_ckpt:
-            save_checkpoint(ckpt_path, net, optim, frames, iteration, cfg)
-            if cfg.logger.keep_checkpoints:
-                save_checkpoint(ckpt_path.with_name(f"frames_{frames}.pt"), net, optim, frames, iteration, cfg)
+        periodic = done or frames >= next_ckpt
+        best = _save(cfg, ckpt_path, net, optim, frames, iteration, row, best, periodic)
+        if periodic:
             saved = True
             next_ckpt = _next_multiple(frames, cfg.checkpoint_every())
         bar.update(batch_frames)
