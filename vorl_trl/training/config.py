@@ -155,6 +155,13 @@ class TrainConfig:
         c = self.collector
         return max(c.frames_per_batch, min(2_000_000, c.total_frames // 10))
 
+    def _check_counts(self, name: str, counts: list[int]) -> None:
+        """Obstacle counts (curriculum stages, evaluation counts): each >= 0 and a valid env."""
+        for d in counts:
+            if d < 0:
+                raise ConfigError(f"{name} must be >= 0, got {d}")
+            replace(self.env, dynamic_obstacles=int(d)).validate()
+
     def validate(self) -> TrainConfig:
         """Raise ConfigError (one line) on the first invalid field; returns self."""
         if self.env.stale_marks == "auto":  # the policy's own reading of stale marks
@@ -213,20 +220,13 @@ class TrainConfig:
                 "logger.keep_best=true needs eval.fixed_worlds=true and eval.every_frames > 0 "
                 "(checkpoints are ranked by their SR on the same worlds)"
             )
-        for d in self.eval.dynamic_obstacles:
-            if d < 0:
-                raise ConfigError(f"eval.dynamic_obstacles must be >= 0, got {d}")
-            replace(self.env, dynamic_obstacles=int(d)).validate()
+        self._check_counts("eval.dynamic_obstacles", self.eval.dynamic_obstacles)
         cur = self.curriculum
         if cur.iterations_per_stage < 1:
             raise ConfigError(
                 f"curriculum.iterations_per_stage must be at least 1, got {cur.iterations_per_stage}"
             )
-        for d in cur.dynamic_obstacles:
-            if d < 0:
-                raise ConfigError(f"curriculum.dynamic_obstacles must be >= 0, got {d}")
-            stage_env = replace(self.env, dynamic_obstacles=int(d))
-            stage_env.validate()
+        self._check_counts("curriculum.dynamic_obstacles", cur.dynamic_obstacles)
         if self.resume and self.init_weights:
             raise ConfigError("give resume= (continue a run) or init_weights= (start from weights), not both")
         if self.eval.num_envs < 1:
