@@ -16,6 +16,7 @@ from vorl_trl.allocation.allocators import (
 from vorl_trl.env.comm import CommConfig
 from vorl_trl.env.config import EnvConfig
 from vorl_trl.env.dynamics import FREE, frontiers
+from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.comm import wrap
 from vorl_trl.evaluation.config import EvalConfig
 from vorl_trl.evaluation.record import check_record, read_episode
@@ -47,7 +48,8 @@ def config(method: str, comm: CommConfig | None = None, **over) -> EvalConfig:
     # the gate that gate=auto resolved to when the digests were taken (the paper's features, no
     # prior); gate=auto is the whole warm_static preset since
     gate = WarmStaticGate(features="paper", prior=0.0) if ex is HybridExecutorConfig else GateConfig(name="auto")
-    cfg = EvalConfig(runs=3, seed=10_000, record=3, progress=False, env=EnvConfig(**TINY),
+    over = {"runs": 3, "record": 3, **over}
+    cfg = EvalConfig(seed=10_000, progress=False, env=EnvConfig(**TINY),
                      executor=ex(), allocator=al(), gate=gate, **over)  # fmt: skip
     if comm is not None:
         cfg.comm = comm
@@ -161,3 +163,25 @@ def test_comm__hybrid_runs_on_per_robot_maps():
     assert bool(world.done.all()) and res.metrics["success"].any()
     assert int(channel.state.counts[:, 0].sum()) > 0
     assert (world.known == FREE).any()
+
+
+@pytest.mark.parametrize("method", ["astar_greedy", "hybrid_coupled"])
+def test_world_offset__a_part_equals_the_same_worlds_of_the_whole_run(tmp_path, method):
+    # a setting's runs split into parts: worlds 2..3 of runs=4 are runs=2 world_offset=2,
+    # episode for episode, through a lossy delayed channel keyed by the world's index
+    comm = CommConfig(name="limited", range=6, delay=2, loss=0.5)
+    whole = run_setting(config(method, comm, runs=4, record=0), tmp_path / "whole").entry
+    part = run_setting(config(method, comm, runs=2, record=0, world_offset=2), tmp_path / "part").entry
+    drop = ("episode", "wall_s", "wall_s_per_step")
+
+    def same(e: dict) -> dict:
+        return {k: v for k, v in e.items() if k not in drop}
+
+    assert part["world_offset"] == 2
+    assert [same(e) for e in part["episodes"]] == [same(e) for e in whole["episodes"][2:]]
+    assert [same(e) for e in part["episodes"]] != [same(e) for e in whole["episodes"][:2]]
+
+
+def test_world_offset__negative_is_refused():
+    with pytest.raises(ConfigError, match="world_offset must be >= 0"):
+        config("astar_greedy", world_offset=-1)

@@ -116,8 +116,10 @@ class ExperimentConfig:
 class EvalConfig:
     """One setting: `runs` worlds of `env` rolled out as one batch with `allocator` + `executor`.
 
-    World k of the setting is world k of `World(env, batch_size=runs, seed=seed)`, so two methods
-    evaluated with the same `seed` see the same worlds, starts and obstacle draws (SPEC 6).
+    World k of the setting is world `world_offset` + k of `World(env, batch_size=runs, seed=seed)`,
+    so two methods evaluated with the same `seed` see the same worlds, starts and obstacle draws
+    (SPEC 6), and a setting's runs can be split into parts (`runs=60 world_offset=40` gives worlds
+    40..99 of `runs=100`, episode for episode).
     `record` episodes (the first ones) are saved as SPEC 7 records, `animate` of them also as
     GIFs (animate implies record >= animate); `tensorboard` adds eval/ scalars to the run dir;
     `experiment` expands the run into several settings (see ExperimentConfig).
@@ -125,6 +127,7 @@ class EvalConfig:
 
     runs: int = 100
     seed: int = EVAL_SEED
+    world_offset: int = 0  # the first world's index in the seed's stream
     record: int = 0
     animate: int = 0
     tensorboard: bool = False
@@ -158,6 +161,8 @@ class EvalConfig:
         check_finite(self)
         if self.runs < 1:
             raise ConfigError(f"runs must be at least 1, got {self.runs}")
+        if self.world_offset < 0:
+            raise ConfigError(f"world_offset must be >= 0, got {self.world_offset}")
         if self.record < 0:
             raise ConfigError(f"record must be >= 0, got {self.record}")
         if self.animate < 0:

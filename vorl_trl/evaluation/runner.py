@@ -121,7 +121,8 @@ def prepare(cfg: EvalConfig, built: tuple[Any, Any] | None = None) -> tuple[Worl
     """Validate everything and build (world, allocator, executor); ConfigError on bad input
     (a missing or corrupt checkpoint included). `built`: (executor, allocator) from `check`."""
     executor, allocator = built if built is not None else check(cfg)
-    world = World(cfg.env, batch_size=cfg.runs, seed=cfg.seed, device=resolve_device(cfg.device))
+    world = World(cfg.env, batch_size=cfg.runs, seed=cfg.seed, device=resolve_device(cfg.device),
+                  world_offset=cfg.world_offset)
     return world, allocator, executor
 
 
@@ -258,6 +259,7 @@ def summarize_setting(
     entry = {
         "setting": asdict(setting),
         "seed": cfg.seed,
+        "world_offset": cfg.world_offset,
         "t_max": int(cfg.env.t_max),
         "aggregate": agg,
         "planner_share_pooled": row["planner_share"],
