@@ -1,7 +1,8 @@
 # vorl-eval: one setting = `runs` worlds rolled out as one batch (SPEC section 6).
 # Typed by EvalConfig (vorl_trl/evaluation/config.py): every value (runs 100, seed 10 000,
-# record, animate, tensorboard, device, progress, resume, overwrite) is its default there, each
-# written once; `vorl-eval --cfg job` prints the composed config. Groups: env, executor,
+# world_offset 0: the first world's index, to split a setting's runs into parts; record,
+# animate, tensorboard, device, progress, resume, overwrite) is its default there, each written
+# once; `vorl-eval --cfg job` prints the composed config. Groups: env, executor,
 # allocator, gate, comm. `+experiment=NAME` (conf/experiment/) runs every setting of a preset.
 defaults:
   - eval_schema
