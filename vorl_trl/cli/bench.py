@@ -26,6 +26,7 @@ from vorl_trl import __version__
 from vorl_trl.env import make_env
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.benchmarks import bench_allocation
+from vorl_trl.memory import keep_freed_memory
 
 
 def random_feasible(mask: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
@@ -194,6 +195,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--pogema-python", default=None, metavar="PYTHON",
                    help="also time POGEMA (same size and agents, one world) with this interpreter")
     a = p.parse_args(argv)
+    keep_freed_memory()
     for key, low in (("size", 2), ("robots", 1), ("dynamic", 0), ("batch", 1), ("iterations", 1),
                      ("warmup", 0), ("repeats", 1), ("seed", 0)):  # fmt: skip
         value = getattr(a, key)

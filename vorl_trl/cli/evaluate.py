@@ -53,6 +53,7 @@ from vorl_trl.evaluation.experiment import (
     preflight,
     run_experiment,
 )
+from vorl_trl.memory import keep_freed_memory
 
 PROG = "vorl-eval"
 log = logging.getLogger("vorl_trl.cli.evaluate")  # stdout and the job's .log (cli.config.JOB_LOGGING)
@@ -245,6 +246,7 @@ def claim_dir(argv: list[str]) -> list[str]:
 
 def main() -> None:
     evaluation_threads()  # before the first torch op
+    keep_freed_memory()
     argv = sys.argv[1:]
     handle_version(PROG, argv)
     _checked.clear()

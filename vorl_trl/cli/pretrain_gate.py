@@ -32,6 +32,7 @@ from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import build_allocator
 from vorl_trl.execution.base import RandomExecutor
 from vorl_trl.execution.hybrid import HybridExecutor, HybridExecutorConfig
+from vorl_trl.memory import keep_freed_memory
 from vorl_trl.training.gate_pretrain import PretrainGateConfig, pretrain_gate
 
 PROG = "vorl-pretrain-gate"
@@ -81,6 +82,7 @@ def _typed(cfg: DictConfig) -> PretrainGateConfig:
 
 def main() -> None:
     evaluation_threads()  # before the first torch op
+    keep_freed_memory()
     argv = sys.argv[1:]
     handle_version(PROG, argv)
     message = precheck(

@@ -32,6 +32,7 @@ from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.components import build_allocator
 from vorl_trl.execution.features import FEATURE_SETS
 from vorl_trl.execution.rl_executor import RlExecutor
+from vorl_trl.memory import keep_freed_memory
 from vorl_trl.seeds import DEV_SEED
 from vorl_trl.training.gate_fit import fit_gate, save_gate
 from vorl_trl.training.probe import ALL_FEATURES, collect_probe_pairs, cross_validated_auc
@@ -141,6 +142,7 @@ def _run(cfg: DictConfig) -> None:
 
 def main() -> None:
     evaluation_threads()  # before the first torch op
+    keep_freed_memory()
     handle_version(PROG, sys.argv[1:])
     _run()
 

@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from vorl_trl.cli import rundir
 from vorl_trl.cli.config import CONF_PATH, handle_version, precheck
 from vorl_trl.errors import ConfigError
+from vorl_trl.memory import keep_freed_memory
 
 # what the run dir of an earlier training run holds
 EARLIER = ("checkpoints/last.pt", "metrics.json")
@@ -62,6 +63,7 @@ def main(prog: str, config_name: str, typed_of: Callable[[DictConfig], object], 
     (its ConfigError: one line, exit 2); the run dir claimed; `run()` (the `hydra.main`)."""
     argv = sys.argv[1:]
     handle_version(prog, argv)
+    keep_freed_memory()
     checked: list = []
     message = precheck(CONF_PATH, config_name, argv, lambda cfg, _: checked.append(typed_of(cfg)))
     if message:
