@@ -31,4 +31,6 @@ def keep_freed_memory(limit: int = KEEP_BYTES) -> bool:
     except (OSError, AttributeError):  # pragma: no cover - not glibc
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    return bool(mallopt(M_TRIM_THRESHOLD, limit)) & bool(mallopt(M_MMAP_THRESHOLD, limit))
+    trim = mallopt(M_TRIM_THRESHOLD, limit)
+    mmap = mallopt(M_MMAP_THRESHOLD, limit)  # both set, whatever the first returned
+    return bool(trim and mmap)
