@@ -10,7 +10,7 @@ import pytest
 
 # Minor page faults of allocating, filling and freeing a 64 MB tensor 8 times, in a fresh
 # process, before and after keep_freed_memory(): by default every round maps fresh pages
-# (16k faults of 4 KiB), after it the freed block is reused.
+# (16k faults of 4 KiB), after it the freed block is reused (bar an occasional round).
 SCRIPT = """
 import resource, sys, torch
 from vorl_trl.memory import keep_freed_memory
@@ -36,7 +36,9 @@ def test_keep_freed_memory__freed_blocks_are_reused():
     default, ok, after = (int(x) for x in out)
     assert ok == 1
     assert default > 8 * 10_000  # each round faulted its 16k pages in again
-    assert after < 2_000
+    # after it at most two of the 8 rounds map the block afresh (a clean-clone CI run saw one
+    # round, 16,384 faults, where this machine sees none); without it every round does
+    assert after < default // 4
 
 
 def test_keep_freed_memory__the_environment_wins(monkeypatch):
