@@ -133,6 +133,8 @@ CASES = [
     ("bench", ["--batch", "-4"], ["--batch", "-4"]),
     ("bench", ["--size", "0"], ["--size", "0"]),
     ("bench", ["--seconds", "nan"], ["--seconds", "nan"]),
+    ("bench", ["--mode", "network", "--set", "policy.hidden=0"], ["policy.hidden"]),
+    ("bench", ["--mode", "network", "--set", "nokey=1"], ["nokey"]),
     ("animate", ["{text}"], ["text.pt", "not an episode record"]),
     ("animate", ["{npy}"], ["array.npy", "not an episode record"]),
     ("animate", ["{notnpz}"], ["episode.npz", "not an episode record"]),

@@ -98,6 +98,24 @@ def test_train_cli__bad_input_fails_with_one_line(
     assert exc.value.code == 2 and expected in err and err.count("\n") == 1, err
 
 
+def test_bench_network__times_the_configured_network_and_bounds_training(capsys):
+    from vorl_trl.cli.bench import main
+
+    def run(hidden: int) -> dict:
+        main(["--mode", "network", "--seconds", "0.1", "--set", f"policy.hidden={hidden}",
+              "--set", "collector.num_envs=2", "--set", "ppo.minibatch_size=256",
+              "--set", "ppo.epochs=3"])  # fmt: skip
+        return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+    small, large = run(16), run(64)
+    assert small["parameters"] < large["parameters"]  # the overrides reach the network
+    out = large
+    assert (out["mode"], out["collect_step_robots"], out["minibatch"], out["epochs"]) == (
+        "network", 2 * 64, 256, 3)  # fmt: skip
+    per_frame_ms = out["forward_ms"] / 128 + 3 * out["forward_backward_ms"] / 256
+    assert out["bound_agent_frames_per_s"] == pytest.approx(1e3 / per_frame_ms, rel=0.01)
+
+
 def test_bench_train__reports_collection_and_update_throughput(capsys):
     from vorl_trl.cli.bench import main
 

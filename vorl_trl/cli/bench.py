@@ -3,7 +3,10 @@ of one reassignment round and one planner step (`--mode allocation`, default 80x
 B = 100, split between BFS and the rest), or PPO training throughput on conf/train.yaml's
 distribution, collection and update together and apart (`--mode train`: runs `vorl-train` for
 `--iterations` batches in a temporary directory; `--set KEY=VALUE` passes overrides, e.g.
-`--set threads=2`; the first iteration, which compiles, is left out of the means).
+`--set threads=2`; the first iteration, which compiles, is left out of the means), or the
+policy network of that config alone (`--mode network`: its forward pass per collected step and
+its forward + backward per update minibatch, and the agent-frames/s that training cannot
+exceed with this network even if everything else were free).
 
 The last line printed is one JSON object (see `--help`)."""
 
@@ -168,6 +171,76 @@ def bench_train(iterations: int, overrides: list[str]) -> dict:
     }
 
 
+def bench_network(overrides: list[str], seconds: float) -> dict:
+    """The policy network of conf/train.yaml (with `overrides`) alone, on random inputs of its
+    shapes, with the run's `threads`: a forward pass without gradients on one collection step
+    (collector.num_envs x env.robots robot-steps), and forward + backward of a loss on both heads
+    per update minibatch (ppo.minibatch_size). A training iteration of F frames runs the first F /
+    step-size times and the second ppo.epochs x F / minibatch_size times, so
+    `bound_agent_frames_per_s` is what training can not exceed with this network on this
+    machine, whatever the env, allocator, shaping, loss and optimizer cost."""
+    from hydra import compose, initialize_config_module
+    from hydra.errors import HydraException
+
+    from vorl_trl.cli.config import CONF_MODULE, typed_config
+    from vorl_trl.cli.train import register_train_configs
+    from vorl_trl.execution.policy import EpomPolicy
+    from vorl_trl.training.ppo import _set_threads
+
+    register_train_configs()
+    try:
+        with initialize_config_module(CONF_MODULE, version_base="1.3"):
+            cfg = typed_config(compose("train", overrides=overrides))
+    except HydraException as err:
+        raise ConfigError(str(err).splitlines()[0]) from None
+    cfg.validate()
+    _set_threads(cfg.threads)
+    net = EpomPolicy(cfg.policy)
+    step, mb = cfg.collector.num_envs * cfg.env.robots, cfg.ppo.minibatch_size
+    side, gen = cfg.policy.side, torch.Generator().manual_seed(0)
+
+    def inputs(m: int) -> tuple[torch.Tensor, ...]:
+        obs = torch.rand(m, cfg.policy.channels, side, side, generator=gen)
+        return obs, torch.rand(m, 2, generator=gen) * 2 - 1, torch.ones(m, 5, dtype=torch.bool)
+
+    step_in, mb_in = inputs(step), inputs(mb)
+
+    def forward() -> None:
+        with torch.no_grad():
+            net(*step_in)
+
+    def forward_backward() -> None:
+        logits, value, _ = net(*mb_in)
+        (logits.logsumexp(-1).sum() + value.sum()).backward()
+
+    def per_call(fn) -> float:
+        for _ in range(3):  # warm-up
+            fn()
+        calls, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds / 2 or calls < 3:
+            fn()
+            calls += 1
+        return (time.perf_counter() - start) / calls
+
+    fwd, fwd_bwd = per_call(forward), per_call(forward_backward)
+    per_frame = fwd / step + cfg.ppo.epochs * fwd_bwd / mb
+    return {
+        "mode": "network",
+        "overrides": overrides,
+        "parameters": sum(q.numel() for q in net.parameters()),
+        "threads": torch.get_num_threads(),
+        "collect_step_robots": step,
+        "forward_ms": round(fwd * 1e3, 3),
+        "minibatch": mb,
+        "epochs": cfg.ppo.epochs,
+        "forward_backward_ms": round(fwd_bwd * 1e3, 3),
+        "bound_agent_frames_per_s": round(1 / per_frame, 1),
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "cpus": os.cpu_count(),
+        "load_1min": round(os.getloadavg()[0], 2),
+    }
+
+
 def _fail(message: str) -> None:
     print(f"vorl-bench: error: {message}", file=sys.stderr)
     sys.exit(2)
@@ -176,10 +249,10 @@ def _fail(message: str) -> None:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="vorl-bench", description=__doc__)
     p.add_argument("--version", action="version", version=f"vorl-bench {__version__}")
-    p.add_argument("--mode", choices=("env", "allocation", "train"), default="env")
+    p.add_argument("--mode", choices=("env", "allocation", "train", "network"), default="env")
     p.add_argument("--iterations", type=int, default=6, help="train mode: PPO iterations")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="train mode: a vorl-train override (repeatable)")
+                   help="train and network modes: a vorl-train override (repeatable)")
     p.add_argument("--size", type=int, default=None, help="40 (env), 80 (allocation)")
     p.add_argument("--robots", type=int, default=None, help="4 (env), 16 (allocation)")
     p.add_argument("--dynamic", type=int, default=None, help="8 (env), 16 (allocation)")
@@ -205,6 +278,12 @@ def main(argv: list[str] | None = None) -> None:
         _fail(f"--seconds must be a positive number, got --seconds {a.seconds}")
     if a.mode == "train":
         print(json.dumps(bench_train(a.iterations, a.set)))
+        return
+    if a.mode == "network":
+        try:
+            print(json.dumps(bench_network(a.set, a.seconds)))
+        except ConfigError as err:
+            _fail(str(err))
         return
     defaults = {"env": (40, 4, 8, 1024), "allocation": (80, 16, 16, 100)}[a.mode]
     for key, value in zip(("size", "robots", "dynamic", "batch"), defaults, strict=True):
