@@ -360,3 +360,27 @@ def test_train__keep_best_and_keep_checkpoints(tmp_path):
         replace(tiny_config(), logger=LoggerConfig(keep_best=True)).validate()
     with pytest.raises(ConfigError, match="eval.dynamic_obstacles must be >= 0"):
         replace(tiny_config(), eval=TrainEvalConfig(dynamic_obstacles=[-1])).validate()
+
+
+def test_critic_warmup__only_the_value_head_moves_until_it_ends(first_run, tmp_path):
+    run_dir, _ = first_run
+    start = load_checkpoint(run_dir / "checkpoints" / "last.pt")["policy"]
+
+    def run(total_frames: int, warmup: int, name: str) -> dict:
+        cfg = tiny_config(total_frames, init_weights=str(run_dir / "checkpoints" / "last.pt"))
+        cfg.ppo = replace(cfg.ppo, critic_warmup_iterations=warmup)
+        train(cfg, tmp_path / name)
+        return load_checkpoint(tmp_path / name / "checkpoints" / "last.pt")["policy"]
+
+    def moved(after: dict) -> set[str]:
+        return {k for k in start if not torch.equal(start[k], after[k])}
+
+    value = {"value_head.weight", "value_head.bias"}
+    assert moved(run(256, 2, "warm")) == value  # two iterations, both warm-up
+    after = moved(run(384, 2, "then"))  # a third iteration updates everything
+    assert value < after and any(k.startswith("policy_head.") for k in after)
+    assert any(k.startswith("trunk.") for k in after)
+    with pytest.raises(ConfigError, match="critic_warmup_iterations"):
+        cfg = tiny_config()
+        cfg.ppo = replace(cfg.ppo, critic_warmup_iterations=-1)
+        cfg.validate()

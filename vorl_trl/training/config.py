@@ -48,6 +48,11 @@ class PPOConfig:
     lr: float = 1e-4
     max_grad_norm: float = 0.5
     anneal_lr: bool = False
+    # The first K iterations of a run (counted over its sittings) fit the value head alone, the
+    # trunk and the policy head frozen: a run started from other weights (init_weights) in a new
+    # reward or traffic otherwise takes its first policy steps on a critic fitted to another
+    # return distribution. 0 (default): every iteration updates everything.
+    critic_warmup_iterations: int = 0
 
 
 @dataclass
@@ -236,6 +241,7 @@ class TrainConfig:
         check_range("ppo.max_grad_norm", p.max_grad_norm, 0.0, lo_open=True)
         check_range("ppo.entropy_coef", p.entropy_coef, 0.0)
         check_range("ppo.critic_coef", p.critic_coef, 0.0)
+        check_range("ppo.critic_warmup_iterations", p.critic_warmup_iterations, 0)
         if self.shaping.metric not in ("bfs", "manhattan"):
             raise ConfigError(
                 f"shaping.metric must be bfs or manhattan, got {self.shaping.metric!r}"

@@ -303,6 +303,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     actor, critic, loss_module, gae, optim = _learner(net, p)
 
     frames, iteration, history = _restore(cfg, net, optim, run_dir)
+    frozen = [q for name, q in net.named_parameters() if not name.startswith("value_head.")]
     _set_lr(optim, p.lr)
     if frames >= cfg.collector.total_frames:
         return {"frames": frames, "iteration": iteration, "note": "nothing to do"}
@@ -347,7 +348,10 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         flat = flat.select(*LOSS_KEYS, *([RNN] if cfg.policy.gru else []))
 
         # ---- minibatch epochs (no host sync per minibatch: a non-finite loss or gradient
-        # skips its step on the device, fused Adam's found_inf, and stops the run below)
+        # skips its step on the device, fused Adam's found_inf, and stops the run below);
+        # during the critic warm-up only the value head has gradients (Adam skips the rest)
+        for q in frozen:
+            q.requires_grad_(iteration > p.critic_warmup_iterations)
         stats, bad_loss, bad_grad = _update(loss_module, optim, flat, p, minibatch)
         if bool(bad_grad):  # one host sync per iteration
             signals.restore()
