@@ -303,7 +303,6 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     actor, critic, loss_module, gae, optim = _learner(net, p)
 
     frames, iteration, history = _restore(cfg, net, optim, run_dir)
-    frozen = [q for name, q in net.named_parameters() if not name.startswith("value_head.")]
     _set_lr(optim, p.lr)
     if frames >= cfg.collector.total_frames:
         return {"frames": frames, "iteration": iteration, "note": "nothing to do"}
@@ -348,10 +347,8 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         flat = flat.select(*LOSS_KEYS, *([RNN] if cfg.policy.gru else []))
 
         # ---- minibatch epochs (no host sync per minibatch: a non-finite loss or gradient
-        # skips its step on the device, fused Adam's found_inf, and stops the run below);
-        # during the critic warm-up only the value head has gradients (Adam skips the rest)
-        for q in frozen:
-            q.requires_grad_(iteration > p.critic_warmup_iterations)
+        # skips its step on the device, fused Adam's found_inf, and stops the run below)
+        _value_head_only(net, iteration <= p.critic_warmup_iterations)
         stats, bad_loss, bad_grad = _update(loss_module, optim, flat, p, minibatch)
         if bool(bad_grad):  # one host sync per iteration
             signals.restore()
@@ -465,6 +462,13 @@ def _update(loss_module, optim, flat: TensorDict, p, minibatch: int) -> tuple[di
                 stats.setdefault(key, []).append(out[key].detach())
             stats.setdefault("grad_norm", []).append(grad_norm.detach())
     return stats, bad_loss, bad_grad
+
+
+def _value_head_only(net: EpomPolicy, on: bool) -> None:
+    """ppo.critic_warmup_iterations: while `on`, only the value head's parameters take gradients
+    (trunk and policy head frozen; fused Adam skips a parameter without a gradient)."""
+    for name, q in net.named_parameters():
+        q.requires_grad_(not on or name.startswith("value_head."))
 
 
 def _train_row(frames, iteration, stats, data, row_values, optim, wall0, batch_frames,
