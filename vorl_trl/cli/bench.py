@@ -177,7 +177,7 @@ def bench_network(overrides: list[str], seconds: float) -> dict:
     (collector.num_envs x env.robots robot-steps), and forward + backward of a loss on both heads
     per update minibatch (ppo.minibatch_size). A training iteration of F frames runs the first F /
     step-size times and the second ppo.epochs x F / minibatch_size times, so
-    `bound_agent_frames_per_s` is what training can not exceed with this network on this
+    `bound_agent_frames_per_s` is what training cannot exceed with this network on this
     machine, whatever the env, allocator, shaping, loss and optimizer cost."""
     from hydra import compose, initialize_config_module
     from hydra.errors import HydraException
