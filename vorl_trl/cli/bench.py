@@ -194,7 +194,8 @@ def bench_network(overrides: list[str], seconds: float) -> dict:
     except HydraException as err:
         raise ConfigError(str(err).splitlines()[0]) from None
     cfg.validate()
-    _set_threads(cfg.threads)
+    if cfg.threads:  # as start_run: threads=null leaves the pools as they are
+        _set_threads(cfg.threads)
     net = EpomPolicy(cfg.policy)
     step, mb = cfg.collector.num_envs * cfg.env.robots, cfg.ppo.minibatch_size
     side, gen = cfg.policy.side, torch.Generator().manual_seed(0)
