@@ -9,6 +9,7 @@ from torchrl.envs.utils import check_env_specs
 
 from vorl_trl.env import EnvConfig, ExplorationEnv, GoalProvider, World, make_env
 from vorl_trl.env.observation import local_observation
+from vorl_trl.errors import ConfigError
 
 
 def test_env__check_env_specs():
@@ -23,6 +24,11 @@ def test_env__keys_and_shapes():
     extra = make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2, obs_extras=True)
     assert extra.reset()["agents", "observation"].shape == (2, 3, 7, 7, 7)
     check_env_specs(extra)
+    trail = make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2, obs_extras=True, obs_trail=True)
+    assert trail.reset()["agents", "observation"].shape == (2, 3, 8, 7, 7)
+    check_env_specs(trail)
+    with pytest.raises(ConfigError, match="obs_trail"):
+        make_env(size=12, robots=3, dynamic_obstacles=2, batch_size=2, obs_trail=True)
     assert td["next", "agents", "reward"].shape == (2, 5, 3, 1)
     assert td["next", "done"].shape == (2, 5, 1)
     assert td["agents", "action_mask"][..., 0].all()
@@ -116,6 +122,25 @@ def test_env__visited_channel_is_the_robots_own_trail():
     assert not blank[..., 6, :, :].any()
 
 
+@pytest.mark.parametrize("backend", ["numba", "torch"])
+def test_env__trail_channel_marks_where_each_obstacle_came_from(backend):
+    cfg = EnvConfig(size=9, robots=1, dynamic_obstacles=2, map="empty", sense_radius=2,
+                    speed=1.0, turn_prob=0.0)  # fmt: skip
+    w = World(cfg, 1, seed=0, backend=backend)
+    # obstacle 0 heads right along row 2; obstacle 1 sits in a corner it cannot leave
+    w.place(robot_pos=[[[4, 4]]], dyn_pos=[[[2, 2], [8, 8]]], dyn_heading=[[3, 1]])
+    assert torch.equal(w.dyn_last, w.dyn_pos)  # before any move: its own cell
+    w.step(torch.tensor([[0]]))
+    assert w.dyn_pos[0, 0].tolist() == [2, 3] and w.dyn_last[0, 0].tolist() == [2, 2]
+    window, _, _ = w.observe(3, extras=True, trail=True)  # centre (3, 3) = (4, 4)
+    assert window.shape[2] == 8
+    assert window[0, 0, 1].nonzero().tolist() == [[1, 2]]  # now at (2, 3)
+    assert window[0, 0, 7].nonzero().tolist() == [[1, 1]]  # came from (2, 2)
+    w.step(torch.tensor([[0]]))
+    assert w.dyn_last[0, 0].tolist() == [2, 3]
+    assert w.observe(3, extras=True)[0].shape[2] == 7  # the channel only when asked
+
+
 def test_env__goal_distance_channel_numba_equals_torch():
     gen = torch.Generator().manual_seed(0)
     cfg = EnvConfig(size=16, robots=6, dynamic_obstacles=6, p_occ=0.35)
@@ -124,12 +149,13 @@ def test_env__goal_distance_channel_numba_equals_torch():
         w.goals = torch.randint(-1, 16, (8, 6, 2), generator=gen)
         w.goals[..., 1] = torch.where(w.goals[..., 0] < 0, -1, w.goals[..., 1].clamp(min=0))
         for r in (1, 3, 5):
-            for trail, extras in ((None, True), (w.visited, True), (w.visited, False)):
+            for trail, extras, last in ((None, True, None), (w.visited, True, None),
+                                        (w.visited, False, None), (w.visited, True, w.dyn_last)):  # fmt: skip
                 args = (w.known, w.dyn_pos, w.robot_pos, w.goals, r, trail)
-                ref = local_observation(*args, backend="torch", extras=extras)
-                fast = local_observation(*args, backend="numba", extras=extras)
+                ref = local_observation(*args, backend="torch", extras=extras, dyn_last=last)
+                fast = local_observation(*args, backend="numba", extras=extras, dyn_last=last)
                 assert torch.equal(ref[0], fast[0]) and torch.equal(ref[1], fast[1])
-                assert ref[0].shape[2] == (7 if extras else 5)
+                assert ref[0].shape[2] == (5 if not extras else 7 if last is None else 8)
         w.step(torch.randint(0, 5, (8, 6), generator=gen))
 
 

@@ -313,6 +313,33 @@ def test_init_weights__the_shipped_asset_loads(tmp_path):
     load_weights(EpomPolicy(PolicyConfig(**{**shipped.cfg.__dict__, "stale_marks": "passable"})), default_checkpoint())
     with pytest.raises(ConfigError, match="holds a policy"):
         load_weights(EpomPolicy(PolicyConfig(**{**shipped.cfg.__dict__, "hidden": 64})), default_checkpoint())
+    # nor can a net that reads fewer channels start from them
+    with pytest.raises(ConfigError, match="holds a policy"):
+        load_weights(EpomPolicy(PolicyConfig(**{**shipped.cfg.__dict__, "visited": False})), default_checkpoint())
+
+
+def test_init_weights__a_net_reading_the_trail_channel_starts_as_the_shipped_one():
+    from vorl_trl.execution.policy import default_checkpoint
+    from vorl_trl.training.ppo import load_weights
+
+    shipped = load_policy()
+    net = EpomPolicy(PolicyConfig(**{**shipped.cfg.__dict__, "dynamic_trail": True}))
+    load_weights(net, default_checkpoint())
+    assert net.cfg.channel_index == [*shipped.cfg.channel_index, 7]
+    gen = torch.Generator().manual_seed(0)
+    obs = (torch.rand(6, 8, 11, 11, generator=gen) < 0.3).float()
+    goal, mask = torch.rand(6, 2, generator=gen) * 2 - 1, torch.ones(6, 5, dtype=torch.bool)
+    # the new channel's weights are zero: the same actions and values, whatever it holds
+    for a, b in zip(net(obs, goal, mask)[:2], shipped(obs[:, :7], goal, mask)[:2], strict=True):
+        assert torch.allclose(a, b)
+    assert not net.trunk.conv[0].weight[:, 7].any()
+
+
+def test_train__a_trail_policy_gets_the_trail_channel(tmp_path):
+    summary = train(tiny_config(128, policy=PolicyConfig(**SMALL, dynamic_trail=True)), tmp_path)
+    assert summary["frames"] == 128
+    ckpt = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert ckpt["policy"]["trunk.conv.0.weight"].shape[1] == 8
 
 
 def test_evaluate_policy__fixed_worlds_meet_the_same_worlds_and_counts_report_apart():

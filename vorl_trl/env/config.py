@@ -116,6 +116,8 @@ class EnvConfig:
     # add the goal_distance and visited channels (CHANNELS[5:]) to the env's observation; the
     # training env turns them on for a policy that reads them
     obs_extras: bool = False
+    # with obs_extras: add CHANNELS[7], the dynamic obstacles' previous cells (turned on like it)
+    obs_trail: bool = False
     max_steps: int | None = None  # T_max, defaults to the SPEC's rule
     reassign_every: int = 10  # Delta_as of the goal provider
     # How planner and allocator read a cell marked occupied by a dynamic obstacle that no robot
@@ -205,6 +207,8 @@ class EnvConfig:
             raise ConfigError(f"env.max_steps must be at least 1, got {self.t_max}")
         if self.stale_marks not in ("auto", "blocked", "passable"):
             raise ConfigError(f"env.stale_marks must be auto, blocked or passable, got {self.stale_marks!r}")
+        if self.obs_trail and not self.obs_extras:
+            raise ConfigError("env.obs_trail adds a channel to the extras: set env.obs_extras=true too")
         if self.reassign_every < 1:
             raise ConfigError(f"env.reassign_every must be at least 1, got {self.reassign_every}")
         if self.map is None or self.map in LAYOUTS:

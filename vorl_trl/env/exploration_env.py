@@ -9,7 +9,7 @@ from torchrl.envs import EnvBase
 
 from vorl_trl.env.config import EnvConfig, RewardConfig, resolve_device
 from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
-from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS
+from vorl_trl.env.observation import EXTRA_CHANNELS, SPEC_CHANNELS
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
 
@@ -19,7 +19,7 @@ class ExplorationEnv(EnvBase):
 
     Inputs: ("agents", "action") [B, N] in 0..4, and optionally ("agents", "fidelity") [B, N]
     (the executor's p_{i,t}), which is passed to the goal provider. Outputs per robot:
-    "observation" [B, N, 5, S, S] (channels of `CHANNELS`; 7 with `env.obs_extras`), "goal_vec" [B, N, 2], "action_mask"
+    "observation" [B, N, 5, S, S] (channels of `CHANNELS`; 7 with `env.obs_extras`, 8 with `env.obs_trail` too), "goal_vec" [B, N, 2], "action_mask"
     [B, N, 5], "goal" [B, N, 2] (-1 for none), "reached" [B, N, 1], "reward" [B, N, 1]; shared
     "done"/"terminated" (explored) /"truncated" (T_max) [B, 1] at the root, and the same flags
     per robot [B, N, 1] under ("agents", ...) (TorchRL's multi-agent convention, as VMAS and
@@ -63,8 +63,11 @@ class ExplorationEnv(EnvBase):
 
     @property
     def channels(self) -> int:
-        """Channels of the observation: CHANNELS, less the two extras unless env.obs_extras."""
-        return len(CHANNELS) if self.cfg.obs_extras else SPEC_CHANNELS
+        """Channels of the observation: the SPEC's 5, 7 with env.obs_extras, 8 with env.obs_trail
+        too (CHANNELS)."""
+        if not self.cfg.obs_extras:
+            return SPEC_CHANNELS
+        return EXTRA_CHANNELS + self.cfg.obs_trail
 
     def _make_specs(self) -> None:
         B, N = self.world.B, self.world.N
@@ -104,7 +107,8 @@ class ExplorationEnv(EnvBase):
     # ------------------------------------------------------------------
     def _observe(self, reached: torch.Tensor) -> TensorDict:
         w = self.world
-        window, goal_vec, mask = w.observe(self.cfg.R_obs, self.cfg.obs_extras, self.cfg.stale_marks)
+        c = self.cfg
+        window, goal_vec, mask = w.observe(c.R_obs, c.obs_extras, c.stale_marks, c.obs_trail)
         self._action_leaf.update_mask(mask)
         done = w.done.unsqueeze(1)  # [B, 1]
         flags = {

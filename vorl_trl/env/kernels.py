@@ -415,10 +415,12 @@ def _bookkeeping(s, T, b, n_coll, n_block, out):
 
 
 def _observation_kernel(
-    known, dyn_pos, robot_pos, goals, radius, visited, out_window, out_goal_vec, out_mask, chunks
-):
+    known, dyn_pos, robot_pos, goals, radius, visited, dyn_last, out_window, out_goal_vec,
+    out_mask, chunks,
+):  # fmt: skip
     """Same as observation.local_observation: out_window [B, N, 7, S, S] float32 (or
-    [B, N, 5, S, S]: no extra channels), out_goal_vec [B, N, 2] float32; visited [B, N, H*W]
+    [B, N, 5, S, S]: no extra channels; [B, N, 8, S, S]: channel 7 from dyn_last [B, D, 2] as
+    well), out_goal_vec [B, N, 2] float32; visited [B, N, H*W]
     bool, or [B, N, 1] for none; out_mask [B, N, 5] bool gets dynamics.action_mask as well
     ([0, 0, 5]: not asked). The obstacles and robots are marked from their positions (a few
     per window), so a world allocates nothing; the worlds run in `chunks` blocks (the kernel's
@@ -429,6 +431,7 @@ def _observation_kernel(
     S = 2 * radius + 1
     has_trail = visited.shape[2] == H * W
     extras = out_window.shape[2] > 5
+    trail = out_window.shape[2] > 7
     with_mask = out_mask.shape[0] > 0
     n_chunks = max(min(chunks, B), 1)
     for chunk in numba.prange(n_chunks):
@@ -462,6 +465,13 @@ def _observation_kernel(
                     dc = dyn_pos[b, j, 1] - c0 + radius
                     if 0 <= dr < S and 0 <= dc < S:
                         win[1, dr, dc] = 1.0
+                if trail:
+                    win[7] = 0.0
+                    for j in range(D):
+                        dr = dyn_last[b, j, 0] - r0 + radius
+                        dc = dyn_last[b, j, 1] - c0 + radius
+                        if 0 <= dr < S and 0 <= dc < S:
+                            win[7, dr, dc] = 1.0
                 for k in range(N):
                     dr = robot_pos[b, k, 0] - r0 + radius
                     dc = robot_pos[b, k, 1] - c0 + radius

@@ -9,8 +9,11 @@ from vorl_trl.env.dynamics import OCCUPIED, UNKNOWN, action_mask, flat_index, me
 from vorl_trl.env.kernels import observation_kernel
 from vorl_trl.env.threads import kernel_threads
 
-CHANNELS = ("obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited")
-SPEC_CHANNELS = 5  # CHANNELS[:5] are the SPEC's; the last two are the opt-in extras
+CHANNELS = (
+    "obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited", "dynamic_trail"
+)  # fmt: skip
+SPEC_CHANNELS = 5  # CHANNELS[:5] are the SPEC's; the rest are opt-in extras
+EXTRA_CHANNELS = 7  # CHANNELS[:7]: the window with `extras`; CHANNELS[7] needs `dyn_last` too
 
 
 def local_observation(
@@ -23,6 +26,7 @@ def local_observation(
     backend: str = "auto",
     extras: bool = True,
     mask_out: torch.Tensor | None = None,
+    dyn_last: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Channels of CHANNELS over a (2r+1)^2 window, and the goal offset.
 
@@ -33,14 +37,17 @@ def local_observation(
     unknown nor holding anyone) and goal_vec [B, N, 2] in [-1, 1] (offset / (H, W), zero without
     a goal). The goal cell is projected onto the window border when it lies outside.
     Channel 5 is computed from the obstacle channel and the goal offset (`window_goal_distance`);
-    channel 6 marks the window cells the robot itself has stood on.
+    channel 6 marks the window cells the robot itself has stood on. dyn_last [B, D, 2] (with
+    `extras`; `World.dyn_last`) adds channel 7, the cell each dynamic obstacle stood on before
+    its last move (its own cell until it first moves): with channel 1, the obstacle's heading,
+    what two frames of a tracker would show ([B, N, 8, ...]).
     backend: "torch", "numba" (CPU kernel, same values) or "auto" (numba on the CPU).
     mask_out [B, N, 5] bool, when given, is filled with the action mask (`dynamics.action_mask`;
     the numba kernel computes it in the same pass).
     """
     if backend == "numba" or (backend == "auto" and known.device.type == "cpu"):
         return _local_observation_numba(
-            known, dyn_pos, robot_pos, goals, radius, visited, extras, mask_out
+            known, dyn_pos, robot_pos, goals, radius, visited, extras, mask_out, dyn_last
         )
     if mask_out is not None:
         mask_out.copy_(action_mask(known, robot_pos))
@@ -75,6 +82,9 @@ def local_observation(
     else:
         mine = (visited.gather(2, idx.view(B, N, -1)) & inside.view(B, N, -1)).float()
     window = torch.cat((window, field.view(B, N, 1, side, side), mine.view(B, N, 1, side, side)), 2)
+    if dyn_last is not None:
+        trail = member(idx, flat_index(dyn_last, W), H * W) & inside
+        window = torch.cat((window, trail.view(B, N, 1, side, side).float()), 2)
     return window, goal_vec
 
 
@@ -147,12 +157,16 @@ def relax_window(
 _NO_MASK = torch.empty(0, 0, 5, dtype=torch.bool)  # the kernel's "no action mask asked"
 
 
-def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, extras, mask_out):
+def _local_observation_numba(
+    known, dyn_pos, robot_pos, goals, radius, visited, extras, mask_out, dyn_last
+):
     B, N = robot_pos.shape[:2]
     if visited is None:
         visited = torch.zeros(B, N, 1, dtype=torch.bool)  # no cell: the kernel reads none
     side = 2 * radius + 1
-    channels = len(CHANNELS) if extras else SPEC_CHANNELS
+    channels = (EXTRA_CHANNELS + (dyn_last is not None)) if extras else SPEC_CHANNELS
+    if dyn_last is None:
+        dyn_last = dyn_pos  # not read: the window has no channel 7
     window = torch.empty(B, N, channels, side, side, dtype=torch.float32)
     goal_vec = torch.empty(B, N, 2, dtype=torch.float32)
     observation_kernel(
@@ -162,6 +176,7 @@ def _local_observation_numba(known, dyn_pos, robot_pos, goals, radius, visited, 
         goals.contiguous().numpy(),
         radius,
         visited.contiguous().numpy(),
+        dyn_last.contiguous().numpy(),
         window.numpy(),
         goal_vec.numpy(),
         (_NO_MASK if mask_out is None else mask_out).numpy(),

@@ -50,6 +50,7 @@ class WorldState:
     dyn_pos: torch.Tensor  # [B, D, 2] long: dynamic obstacles' (row, col)
     dyn_heading: torch.Tensor  # [B, D] long: 0 up, 1 down, 2 left, 3 right
     dyn_phase: torch.Tensor  # [B, D] float32: speed accumulator, a move at >= 1
+    dyn_last: torch.Tensor  # [B, D, 2] long: each obstacle's cell before its last move (its own until it moves)
     known: torch.Tensor  # [B, H, W] int8: the shared map, 0 unknown, 1 free, 2 occupied
     goals: torch.Tensor  # [B, N, 2] long: each robot's goal cell, (-1, -1) for none
     t: torch.Tensor  # [B] long: steps taken this episode
@@ -76,6 +77,7 @@ class WorldState:
             dyn_pos=zeros(B, D, 2),
             dyn_heading=zeros(B, D),
             dyn_phase=zeros(B, D, dtype=torch.float32),
+            dyn_last=zeros(B, D, 2),
             known=zeros(B, H, W, dtype=torch.int8),
             goals=torch.full((B, N, 2), -1, dtype=torch.long, device=dev),
             t=zeros(B),
@@ -159,6 +161,7 @@ class World:
         self.dyn_pos[idx] = stack("dynamic", torch.long).view(n, self.D, 2)
         self.dyn_heading[idx] = stack("heading", torch.long).view(n, self.D)
         self.dyn_phase[idx] = 0.0
+        self.dyn_last[idx] = self.dyn_pos[idx]
         self.goals[idx] = -1
         self.t[idx] = 0
         self.done[idx] = False
@@ -200,6 +203,7 @@ class World:
             if value is not None:
                 state = getattr(self, name)
                 state.copy_(torch.as_tensor(value, dtype=state.dtype, device=dev).expand_as(state))
+        self.dyn_last.copy_(self.dyn_pos)
         everything = torch.ones(self.B, dtype=torch.bool, device=dev)
         self._start(everything, sense=known is None)
 
@@ -282,18 +286,20 @@ class World:
         return self._mask
 
     def observe(
-        self, radius: int, extras: bool, stale_marks: str = "blocked"
+        self, radius: int, extras: bool, stale_marks: str = "blocked", trail: bool = False
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Every robot's local observation of `known_as(stale_marks)` (`observation.
-        local_observation`, the world's backend) and the action mask of `known`: (window,
-        goal_vec, mask [B, N, 5]); the observation's pass computes the mask too when it is not
-        cached and both read `known` (do not modify the mask)."""
+        local_observation`, the world's backend; `trail` with `extras`: the dynamic obstacles'
+        previous cells as channel 7) and the action mask of `known`: (window, goal_vec, mask
+        [B, N, 5]); the observation's pass computes the mask too when it is not cached and both
+        read `known` (do not modify the mask)."""
         known = self.known_as(stale_marks)
         fuse = self._mask is None and known is self.known
         mask = torch.empty(self.B, self.N, 5, dtype=torch.bool, device=self.device) if fuse else None
         window, goal_vec = local_observation(
             known, self.dyn_pos, self.robot_pos, self.goals, radius, self.visited,
             backend=self.backend, extras=extras, mask_out=mask,
+            dyn_last=self.dyn_last if trail else None,
         )  # fmt: skip
         if fuse:
             self._mask = mask
@@ -319,7 +325,10 @@ class World:
         """Advance every unfinished world by one step. actions [B, N] long in 0..4; an
         infeasible action (off the grid or into a cell the map marks occupied) is a stay."""
         actions = actions.to(self.device)
+        before = self.dyn_pos.clone()  # the numba step moves the obstacles in place
         info = self._step_numba(actions) if self.backend == "numba" else self._step_torch(actions)
+        moved = (self.dyn_pos != before).any(2, keepdim=True)
+        self.dyn_last = torch.where(moved, before, self.dyn_last)
         self._mask = None
         return info
 

@@ -112,6 +112,8 @@ class MatsLpExecutor(Executor):
             )
         if self.net.cfg.gru:
             raise ConfigError("executor=mats_lp needs a feed-forward policy (policy.gru=false)")
+        if self.net.cfg.dynamic_trail:
+            raise ConfigError("executor=mats_lp simulates no obstacle trail (policy.dynamic_trail=false)")
         self.seed = int(seed)
         self.decisions = 0  # robot decisions made (for the throughput figure)
 

@@ -50,8 +50,9 @@ class PolicyConfig:
     off by default for speed); `obs_radius`: R_obs of the window the network was built for;
     `goal_distance`: read the window's goal-distance channel (CHANNELS[5]) and, beside the goal
     offset, which of the 4 moves is strictly closer to the goal by it; `visited`: read the
-    robot's own-trail channel (CHANNELS[6]). Checkpoints made before a channel existed load with
-    it off.
+    robot's own-trail channel (CHANNELS[6]); `dynamic_trail`: read the dynamic obstacles'
+    previous cells (CHANNELS[7]: with channel 1, where each obstacle is heading; off for the
+    shipped weights). Checkpoints made before a channel existed load with it off.
     """
 
     name: str = "epom"
@@ -62,6 +63,7 @@ class PolicyConfig:
     obs_radius: int = 5  # EPOM's 11x11 window (R_s stays 3; README: reactive policy)
     goal_distance: bool = True
     visited: bool = True
+    dynamic_trail: bool = False
     # how the window reads a stale dynamic-obstacle mark (no robot sees the cell now):
     # `blocked` as the map holds it (an obstacle; how the shipped weights were trained),
     # `passable` as free (how the shipped checkpoint reads them: README, issue 11); the training
@@ -75,7 +77,7 @@ class PolicyConfig:
     @property
     def channel_index(self) -> list[int]:
         """The indices into CHANNELS the network reads."""
-        return [0, 1, 2, 3, 4] + [5] * self.goal_distance + [6] * self.visited
+        return [0, 1, 2, 3, 4] + [5] * self.goal_distance + [6] * self.visited + [7] * self.dynamic_trail
 
     @property
     def channels(self) -> int:
@@ -166,8 +168,8 @@ class EpomTrunk(nn.Module):
 
     def _read(self, obs: torch.Tensor) -> torch.Tensor:
         """The channels the network reads ([M, C, S, S]; no copy when they are all of them)."""
-        if self.in_order and obs.shape[1] == len(self.channel_index):
-            return obs
+        if self.in_order:
+            return obs if obs.shape[1] == len(self.channel_index) else obs[:, : len(self.channel_index)]
         return obs[:, self.channel_index]
 
     def forward(
@@ -178,7 +180,7 @@ class EpomTrunk(nn.Module):
         h: torch.Tensor | None = None,
     ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         lead = obs.shape[:-3]
-        obs = obs.reshape(-1, *obs.shape[-3:])  # [M, 5 or 7, S, S]
+        obs = obs.reshape(-1, *obs.shape[-3:])  # [M, 5, 7 or 8, S, S]
         feats = [
             self.conv(self._read(obs)),  # [M, F]
             goal_features(goal_vec.reshape(-1, 2)),

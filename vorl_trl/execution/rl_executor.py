@@ -48,9 +48,9 @@ class RlExecutor(Executor):
         self.h: torch.Tensor | None = None  # [B, N, hidden] GRU state, when the net has one
 
     def observation(self, world: World) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """window [B, N, 7, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
+        """window [B, N, 7 or 8, S, S], goal_vec [B, N, 2], action_mask [B, N, 5] of every robot."""
         cfg = self.net.cfg
-        return world.observe(cfg.obs_radius, cfg.reads_extras, cfg.stale_marks)
+        return world.observe(cfg.obs_radius, cfg.reads_extras, cfg.stale_marks, cfg.dynamic_trail)
 
     def reset(self, world: World, mask: torch.Tensor | None = None) -> None:
         if not self.net.cfg.gru:

@@ -51,6 +51,8 @@ def make_train_env(
     `functools.partial` of it can be sent to collector worker processes."""
     if policy_cfg.reads_extras and not env_cfg.obs_extras:
         env_cfg = dataclasses.replace(env_cfg, obs_extras=True)
+    if policy_cfg.dynamic_trail and not env_cfg.obs_trail:
+        env_cfg = dataclasses.replace(env_cfg, obs_trail=True)
     base = ExplorationEnv(
         env_cfg, num_envs, seed=seed, device=device,
         goal_provider=make_goal_provider(allocator, env_cfg), world_offset=world_offset,

@@ -100,16 +100,36 @@ def load_checkpoint(path: str | Path, keys: tuple[str, ...] = CHECKPOINT_KEYS) -
 
 def load_weights(net: EpomPolicy, path: str | Path) -> None:
     """Policy weights from a vorl-train checkpoint or the shipped asset into `net`, whose
-    config must be the checkpoint's (ConfigError otherwise)."""
+    config must be the checkpoint's (ConfigError otherwise), except that `net` may read more
+    window channels (their first-layer weights start at zero: `grow_input_channels`)."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"init_weights={str(path)!r} is not a file")
     ckpt = load_checkpoint(path, WEIGHTS_KEYS)
     saved = policy_config_from_dict(ckpt["policy_config"])
     # the weights fit whatever the window's reading of stale marks (a run may change it)
-    if {**asdict(saved), "stale_marks": None} != {**asdict(net.cfg), "stale_marks": None}:
+    ignored = {"stale_marks": None, "dynamic_trail": None}
+    same_net = {**asdict(saved), **ignored} == {**asdict(net.cfg), **ignored}
+    if not same_net or any(c not in net.cfg.channel_index for c in saved.channel_index):
         raise ConfigError(f"init_weights={str(path)!r} holds a policy {asdict(saved)}, the run's is {asdict(net.cfg)}")
-    net.load_state_dict(ckpt["policy"])
+    net.load_state_dict(_grown_policy(ckpt["policy"], saved.channel_index, net.cfg.channel_index))
+
+
+_FIRST_CONV = "trunk.conv.0.weight"
+
+
+def _grow_channels(t: torch.Tensor, old: list[int], new: list[int]) -> torch.Tensor:
+    """A first-convolution tensor [C_out, len(old), 3, 3] laid out for channels `new`: the
+    columns of `old` where they now sit, zeros for the new ones."""
+    out = torch.zeros(t.shape[0], len(new), *t.shape[2:], dtype=t.dtype)
+    out[:, [new.index(c) for c in old]] = t
+    return out
+
+
+def _grown_policy(policy: dict, old: list[int], new: list[int]) -> dict:
+    if old == new:
+        return policy
+    return {**policy, _FIRST_CONV: _grow_channels(policy[_FIRST_CONV], old, new)}
 
 
 def grow_input_channels(ckpt: dict, net: EpomPolicy, params: list[torch.Tensor]) -> dict:
@@ -119,28 +139,18 @@ def grow_input_channels(ckpt: dict, net: EpomPolicy, params: list[torch.Tensor])
     until PPO learns to use them. `params`: the optimizer's parameter list. Returns a copy."""
     old = policy_config_from_dict(ckpt["policy_config"]).channel_index
     new = net.cfg.channel_index
-    key = "trunk.conv.0.weight"
     if old == new:
         return ckpt
     if any(c not in new for c in old):
         raise ValueError(f"cannot resume: the checkpoint reads channels {old}, the net {new}")
-    cols = [new.index(c) for c in old]
-
-    def grow(t: torch.Tensor) -> torch.Tensor:
-        out = torch.zeros(t.shape[0], len(new), *t.shape[2:], dtype=t.dtype)
-        out[:, cols] = t
-        return out
-
-    policy = dict(ckpt["policy"])
-    policy[key] = grow(policy[key])
     optimizer = {**ckpt["optimizer"], "state": dict(ckpt["optimizer"]["state"])}
     slot = next(i for i, q in enumerate(params) if q is net.trunk.conv[0].weight)
     if slot in optimizer["state"]:
         state = dict(optimizer["state"][slot])
         for name in ("exp_avg", "exp_avg_sq"):
-            state[name] = grow(state[name])
+            state[name] = _grow_channels(state[name], old, new)
         optimizer["state"][slot] = state
-    return {**ckpt, "policy": policy, "optimizer": optimizer}
+    return {**ckpt, "policy": _grown_policy(ckpt["policy"], old, new), "optimizer": optimizer}
 
 
 # ---------------------------------------------------------------------- evaluation
