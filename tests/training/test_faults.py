@@ -132,6 +132,33 @@ def test_train__sigterm_writes_a_checkpoint_after_the_iteration(tmp_path, monkey
     assert f"SIGTERM at frames=1024: checkpoint {run}/checkpoints/last.pt; resume={run}" in err
 
 
+def test_train__sigterm_inside_a_numba_call_still_writes_the_checkpoint(tmp_path, monkeypatch):
+    """A signal that lands while a numba kernel runs reaches Python as a SystemError whose
+    cause is the handler's _Stop (seen on a real run): it stops the run as _Stop does."""
+    real = ppo.collect
+
+    def collect_then_signal(*args, **kwargs):
+        batches = real(*args, **kwargs)
+        yield next(batches)
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)  # collecting: the handler raises _Stop here
+        except ppo._Stop as err:  # what numba's dispatcher makes of it
+            raise SystemError("CPUDispatcher(...) returned a result with an exception set") from err
+        yield from batches
+
+    monkeypatch.setattr(ppo, "collect", collect_then_signal)
+    summary = ppo.train(_tiny(tmp_path), tmp_path)
+    assert summary["interrupted"] == "SIGTERM"
+    ckpt = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
+    assert ckpt["frames"] == summary["frames"] == 1024
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    # any other error while collecting still propagates
+    signals = ppo._Signals()
+    signals.received = signal.SIGTERM
+    assert not signals.stopped(SystemError("a kernel's own error"))
+    assert signals.stopped(ppo._Stop())
+
+
 def test_train__non_finite_gradient_stops_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
     real, calls = torch.nn.utils.clip_grad_norm_, []
 

@@ -35,7 +35,7 @@ from vorl_trl.execution.dhc import DhcNet, masked_argmax
 from vorl_trl.integrity import CorruptFile, load_verified, save_atomic
 from vorl_trl.training.dqn_config import DqnTrainConfig
 from vorl_trl.training.dqn_env import ACTION, MASK, OBS, POS, H, make_dqn_env, make_replay_items
-from vorl_trl.training.ppo import _Signals, _Stop, open_writer, start_run
+from vorl_trl.training.ppo import _Signals, open_writer, start_run
 from vorl_trl.training.segment_tree import install as install_segment_trees
 
 log = logging.getLogger(__name__)
@@ -296,8 +296,10 @@ def _run_stage(sit: _Sitting, actor: TensorDictModule) -> str | None:
                 break
             t_collect0 = time.perf_counter()
             signals.collecting = True
-    except _Stop:
-        stop = signal.Signals(signals.received).name if signals.received else "signal"
+    except Exception as err:
+        if not signals.stopped(err):
+            raise
+        stop = signal.Signals(signals.received).name
     finally:
         signals.collecting = False
         collector.shutdown()

@@ -335,8 +335,12 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
         signals.collecting = True
         try:
             data = next(batches)
-        except (StopIteration, _Stop):
+        except StopIteration:
             break
+        except Exception as err:
+            if signals.stopped(err):
+                break
+            raise
         finally:
             signals.collecting = False
         t_collect = time.perf_counter() - t_collect0
@@ -674,6 +678,15 @@ class _Signals:
         self.received = signum
         if self.collecting:
             raise _Stop
+
+    def stopped(self, err: BaseException) -> bool:
+        """Whether err comes from the handler's _Stop: itself, or an error that C code (a numba
+        dispatcher the signal arrived in) raised because of it, _Stop in its cause chain."""
+        while self.received is not None and err is not None:
+            if isinstance(err, _Stop):
+                return True
+            err = err.__cause__ or err.__context__
+        return False
 
     def restore(self) -> None:
         for sig, old in self._old.items():
