@@ -332,17 +332,9 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     batches = collect(cfg, actor, frames)
     while True:
         # ---- collect (a SIGTERM / Ctrl-C stops here at once: nothing was changed yet)
-        signals.collecting = True
-        try:
-            data = next(batches)
-        except StopIteration:
+        data = _next_batch(batches, signals)
+        if data is None:
             break
-        except Exception as err:
-            if signals.stopped(err):
-                break
-            raise
-        finally:
-            signals.collecting = False
         t_collect = time.perf_counter() - t_collect0
         t_update0 = time.perf_counter()
         batch_frames = data.numel() * N
@@ -646,6 +638,21 @@ def open_writer(enabled: bool, run_dir: Path, step: int):
     from torch.utils.tensorboard import SummaryWriter
 
     return SummaryWriter(log_dir=str(run_dir / "tb"), purge_step=step + 1 if step else None)
+
+
+def _next_batch(batches, signals: _Signals) -> TensorDict | None:
+    """The collector's next batch; None when it has ended or a signal stopped it."""
+    signals.collecting = True
+    try:
+        return next(batches)
+    except StopIteration:
+        return None
+    except Exception as err:
+        if signals.stopped(err):
+            return None
+        raise
+    finally:
+        signals.collecting = False
 
 
 class TrainingDiverged(RuntimeError):
