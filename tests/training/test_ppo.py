@@ -267,6 +267,24 @@ def test_export__writes_a_loadable_slim_checkpoint_json_and_curve(first_run, tmp
     assert load_policy(pt).cfg.obs_radius == 3
 
 
+def test_export__a_kept_checkpoint_ships_with_the_record_of_its_frames(tmp_path):
+    from vorl_trl.training.export import export_run
+
+    logger = LoggerConfig(tensorboard=False, progress_bar=False, keep_checkpoints=True,
+                          checkpoint_every_frames=128)  # fmt: skip
+    run_dir = tmp_path / "run"
+    train(replace(tiny_config(total_frames=128 * 3), logger=logger), run_dir)
+    kept = run_dir / "checkpoints" / "frames_256.pt"
+    pt = export_run(run_dir, "vorl-train ...", tmp_path / "out", checkpoint=kept)
+    shipped = torch.load(pt, weights_only=True)
+    assert shipped["frames"] == 256 and shipped["iteration"] == 2
+    torch.testing.assert_close(shipped["policy"], load_checkpoint(kept)["policy"])
+    info = json.loads(pt.with_suffix(".json").read_text())
+    assert info["frames"] == info["last"]["frames"] == 256  # not the run's last row (384)
+    last = export_run(run_dir, "vorl-train ...", tmp_path / "out_last")
+    assert json.loads(last.with_suffix(".json").read_text())["last"]["frames"] == 384
+
+
 def test_curriculum__worlds_cycle_through_the_obstacle_counts(monkeypatch):
     from vorl_trl.training import ppo
     from vorl_trl.training.config import CurriculumConfig

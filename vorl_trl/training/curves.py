@@ -31,8 +31,9 @@ DQN_PANELS = (
 
 
 def plot_training_curve(metrics: str | Path, out: str | Path, title: str | None = None,
-                        panels: tuple = PANELS) -> Path:  # fmt: skip
-    """A 2x3 grid of the `panels` keys against agent-frames; returns the PNG path."""
+                        panels: tuple = PANELS, mark_frames: int | None = None) -> Path:  # fmt: skip
+    """A 2x3 grid of the `panels` keys against agent-frames (a dashed line at `mark_frames`,
+    the shipped checkpoint, when given); returns the PNG path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,6 +45,8 @@ def plot_training_curve(metrics: str | Path, out: str | Path, title: str | None 
         rows = [h for h in history if key in h]
         ax.plot([h["frames"] / 1e6 for h in rows], [h[key] for h in rows],
                 marker="o" if key.startswith("eval/") else None, lw=1)  # fmt: skip
+        if mark_frames is not None:
+            ax.axvline(mark_frames / 1e6, color="k", ls="--", lw=0.8)
         ax.set_title(label, fontsize=10)
         ax.set_xlabel("agent-frames (M)")
         ax.grid(alpha=0.3)

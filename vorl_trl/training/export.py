@@ -1,6 +1,7 @@
 """Ship a `vorl-train` run as the package's default policy (vorl_trl/assets/).
 
     python -m vorl_trl.training.export RUN_DIR --command "vorl-train ..." [--acceptance FILE.json]
+        [--checkpoint RUN_DIR/checkpoints/frames_<F>.pt]   # a kept checkpoint, not last.pt
     python -m vorl_trl.training.export RUN_DIR --command "vorl-train-dhc ..." --algo dhc
 
 writes rl_policy.pt (weights, policy config, train config, frame counter; no optimizer state),
@@ -26,17 +27,20 @@ def sitting_walls(history: list[dict]) -> list[float]:
 
 
 def export_run(run_dir: str | Path, command: str, out_dir: str | Path | None = None,
-               acceptance: dict | None = None) -> Path:  # fmt: skip
-    """Write the three asset files from run_dir; returns the .pt path."""
+               acceptance: dict | None = None, checkpoint: str | Path | None = None) -> Path:  # fmt: skip
+    """Write the three asset files from run_dir's checkpoints/last.pt, or from `checkpoint` (a
+    kept `frames_<F>.pt` of the run: the record then reads the history up to its frames, and the
+    curve marks them); returns the .pt path."""
     run_dir = Path(run_dir)
     out_pt = Path(out_dir) / "rl_policy.pt" if out_dir else default_checkpoint()
     out_pt.parent.mkdir(parents=True, exist_ok=True)
-    ckpt = load_verified(run_dir / "checkpoints" / "last.pt")
+    ckpt = load_verified(Path(checkpoint) if checkpoint else run_dir / "checkpoints" / "last.pt")
     slim = {k: ckpt[k] for k in ("policy", "policy_config", "config", "frames", "iteration")}
     save_atomic(slim, out_pt)
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    history = metrics["history"]
+    history = [h for h in metrics["history"] if h["frames"] <= ckpt["frames"]]
     sittings = sitting_walls(history)
+    last_eval = next((h for h in reversed(history) if "eval/success_rate" in h), {})
     info = {
         "command": command,
         "frames": ckpt["frames"],
@@ -44,14 +48,15 @@ def export_run(run_dir: str | Path, command: str, out_dir: str | Path | None = N
         "iterations": ckpt["iteration"],
         "train_wall_s": round(sum(sittings), 1),
         "sittings": len(sittings),
-        "last": metrics["summary"].get("last", {}),
-        "last_eval": metrics["summary"].get("last_eval", {}),
+        "last": history[-1] if history else {},
+        "last_eval": {k: v for k, v in last_eval.items() if k.startswith("eval/")},
         "acceptance": acceptance or {},
         "config": ckpt["config"],
     }
     out_pt.with_suffix(".json").write_text(json.dumps(info, indent=1) + "\n")
     plot_training_curve(run_dir / "metrics.json", out_pt.with_name("rl_policy_curve.png"),
-                        title=f"shipped reactive policy: {ckpt['frames'] / 1e6:.1f}M agent-frames")  # fmt: skip
+                        title=f"shipped reactive policy: {ckpt['frames'] / 1e6:.1f}M agent-frames",
+                        mark_frames=ckpt["frames"] if checkpoint else None)  # fmt: skip
     return out_pt
 
 
@@ -107,12 +112,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out-dir", default=None, help="default: vorl_trl/assets/")
     p.add_argument("--acceptance", default=None, help="a JSON file of acceptance results to embed")
     p.add_argument("--algo", default=None, choices=["dhc", "pico"], help="a vorl-train-dhc run")
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="a kept checkpoint of the run to ship (default: its checkpoints/last.pt)",
+    )
     a = p.parse_args(argv)
     if a.algo:
         print(export_dqn_run(a.run_dir, a.command, a.algo, a.out_dir))
         return
     acc = json.loads(Path(a.acceptance).read_text()) if a.acceptance else None
-    print(export_run(a.run_dir, a.command, a.out_dir, acc))
+    print(export_run(a.run_dir, a.command, a.out_dir, acc, a.checkpoint))
 
 
 if __name__ == "__main__":
