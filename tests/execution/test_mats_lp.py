@@ -13,7 +13,7 @@ from vorl_trl.env import EnvConfig, World
 from vorl_trl.env.goals import NearestFrontierGoals
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.rollout import rollout
-from vorl_trl.execution.mats_lp import MatsLpExecutor, MatsLpExecutorConfig
+from vorl_trl.execution.mats_lp import MATS_LP_PRIOR, MatsLpExecutor, MatsLpExecutorConfig
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, load_policy
 
 
@@ -75,7 +75,7 @@ def test_mats_lp__masked_never_and_same_result_whatever_the_batch(net):
     """Worlds 2 and 3 alone give the same episode as inside a batch of 4. With the flat prior
     the search and its keyed rollout draws decide every move (a draw keyed by the batch row
     instead of the world fails this, checked); the trained prior runs the real network's batches."""
-    net = load_policy() if net == "trained" else _flat_net()
+    net = load_policy(MATS_LP_PRIOR) if net == "trained" else _flat_net()
     cfg = MatsLpExecutorConfig(expansions=24, rollout_steps=2)
     big = _run(4, 0, cfg, net)
     small = _run(2, 2, cfg, net)
@@ -84,6 +84,14 @@ def test_mats_lp__masked_never_and_same_result_whatever_the_batch(net):
         np.testing.assert_array_equal(big["metrics"][key][2:], small["metrics"][key])
     for a, b in zip(big["actions"], small["actions"], strict=True):
         np.testing.assert_array_equal(a[2:].numpy(), b.numpy())
+
+
+def test_mats_lp__default_prior_is_its_own_asset_not_the_shipped_reactive_policy():
+    """Retraining the reactive branch must not move MATS-LP's Table I rows (its prior is kept)."""
+    net = MatsLpExecutor().net.state_dict()
+    own, shipped = load_policy(MATS_LP_PRIOR).state_dict(), load_policy().state_dict()
+    assert all(torch.equal(net[k], own[k]) for k in net)
+    assert not all(torch.equal(net[k], shipped[k]) for k in net)
 
 
 @pytest.mark.parametrize(

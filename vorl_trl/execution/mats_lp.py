@@ -4,8 +4,10 @@ Every robot runs its own tree over the joint actions of itself and its nearest t
 observation window (`agents_to_plan` agents in all, Chebyshev radius `obs_radius`), in the
 intrinsic MDP of `mats_lp_kernels` (the shared map, the other robots standing still, soft
 collisions, reward `progress_reward` per new best BFS cost-to-go to the goal on the known map).
-The learned prior is this project's reactive policy (`vorl_trl/assets/rl_policy.pt`, the same
-observation radius 5), not the reference's own CostTracer network: its action probabilities are
+The learned prior is a reactive policy of this project (`vorl_trl/assets/mats_lp_prior.pt`, the
+policy shipped until 2026-12-23, the same observation radius 5; kept as MATS-LP's own asset so
+that retraining the reactive branch does not silently move a baseline whose Table I rows cost
+hours of CPU), not the reference's own CostTracer network: its action probabilities are
 the PUCT priors and the rollout policy, and its value head (summed over the planned agents)
 values a leaf. The teammates' goals are the allocator's (shared, as the robots' positions are).
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -38,6 +41,7 @@ from vorl_trl.execution.mats_lp_kernels import (
 )
 from vorl_trl.execution.policy import EpomPolicy, load_policy
 
+MATS_LP_PRIOR = Path(__file__).resolve().parent.parent / "assets" / "mats_lp_prior.pt"
 _PAD = 64  # network batches are padded to a multiple of this many rows
 _QUANTUM = 1e-4  # probabilities and values are rounded to this before the search reads them
 
@@ -58,7 +62,7 @@ class MatsLpExecutorConfig:
     progress_reward: float = 0.1  # progressed_reward
     steps_limit: int = 128  # the simulated horizon (tree depth + rollout)
     rollout_steps: int = 0  # policy rollout steps after a new leaf (0: the value head alone)
-    checkpoint: str | None = None  # the reactive policy; None = the shipped one
+    checkpoint: str | None = None  # its prior, a `vorl-train` checkpoint; None = MATS_LP_PRIOR
 
     def validate(self) -> MatsLpExecutorConfig:
         """ConfigError (one line) on the first invalid field; returns self."""
@@ -103,7 +107,7 @@ class MatsLpExecutor(Executor):
     ):
         self.cfg = (cfg or MatsLpExecutorConfig()).validate()
         self.device = torch.device(device)
-        self.net = net if net is not None else load_policy(self.cfg.checkpoint, self.device)
+        self.net = net if net is not None else load_policy(self.cfg.checkpoint or MATS_LP_PRIOR, self.device)
         self.net.eval()
         if self.net.cfg.obs_radius != self.cfg.obs_radius:
             raise ConfigError(
