@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,9 +26,13 @@ from vorl_trl.evaluation.runner import prepare, run_setting
 from vorl_trl.execution.astar import AstarExecutorConfig
 from vorl_trl.execution.gate import GateConfig, WarmStaticGate
 from vorl_trl.execution.hybrid import HybridExecutorConfig
+from vorl_trl.execution.mats_lp import MATS_LP_PRIOR
 from vorl_trl.planning.bfs import goal_distances
 
 TINY = dict(size=16, robots=3, dynamic_obstacles=3, max_steps=60)
+# The hybrid's digest reads its policy and warm gate: pinned to the assets it was taken with (the
+# policy shipped until 2026-12-23, kept as MATS-LP's prior, and that day's paper-feature gate).
+OLD_GATE = Path(__file__).resolve().parents[1] / "data" / "gate_warm_paper_2026-12-21.pt"
 
 # Digests of the records and metrics of 3 worlds (seed 10000) per method, computed with the code
 # before comm existed (main at 0b39e8a): comm=ideal must reproduce them bit for bit.
@@ -47,10 +52,12 @@ def config(method: str, comm: CommConfig | None = None, **over) -> EvalConfig:
     ex, al = METHODS[method]
     # the gate that gate=auto resolved to when the digests were taken (the paper's features, no
     # prior); gate=auto is the whole warm_static preset since
-    gate = WarmStaticGate(features="paper", prior=0.0) if ex is HybridExecutorConfig else GateConfig(name="auto")
+    hybrid = ex is HybridExecutorConfig
+    gate = WarmStaticGate(features="paper", prior=0.0, checkpoint=str(OLD_GATE)) if hybrid else GateConfig(name="auto")
+    executor = ex(checkpoint=str(MATS_LP_PRIOR)) if hybrid else ex()
     over = {"runs": 3, "record": 3, **over}
     cfg = EvalConfig(seed=10_000, progress=False, env=EnvConfig(**TINY),
-                     executor=ex(), allocator=al(), gate=gate, **over)  # fmt: skip
+                     executor=executor, allocator=al(), gate=gate, **over)  # fmt: skip
     if comm is not None:
         cfg.comm = comm
     return cfg.validate()
