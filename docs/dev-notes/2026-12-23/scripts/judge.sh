@@ -1,12 +1,14 @@
 #!/bin/bash
-# v20's ship rule (docs/dev-notes/2026-12-23/issue11-v20-rules.md), one core each.
+# A candidate policy by the ship rule (issue11-v20-rules.md), one core each. Run as
+#   CK=<frames_F.pt> bash judge.sh                               (v20: seed 35000)
+#   CK=<frames_41025536.pt> SEED=39000 R=/work/runs/judge20c bash judge.sh   (v20c)
 set -u
 cd /work/main
 CK=${CK:-/work/runs/rl_policy_v20/checkpoints/frames_34013184.pt}
-R=/work/runs/judge20; mkdir -p $R
+R=${R:-/work/runs/judge20}; mkdir -p $R
 export OMP_NUM_THREADS=1
 PY=.venv/bin/python
-C="env.robots=4 runs=500 seed=35000 allocator=coupled"
+C="env.robots=4 runs=500 seed=${SEED:-35000} allocator=coupled"
 (
   taskset -c 0 .venv/bin/vorl-eval executor=rl allocator=coupled env.size=40 env.robots=4 env.dynamic_obstacles=32 runs=100 seed=20000 executor.checkpoint=$CK progress=false hydra.run.dir=$R/accept > $R/accept.log 2>&1
   taskset -c 0 .venv/bin/vorl-probe env=train worlds=6 batches=8 every=8 'dynamic_obstacles=[32,128,256,448]' seed=5000 fit=vorl checkpoint=$CK hydra.run.dir=$R/probe_fit > $R/probe_fit.log 2>&1
