@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -39,9 +38,9 @@ from vorl_trl.execution.mats_lp_kernels import (
     rollout_step,
     select,
 )
-from vorl_trl.execution.policy import EpomPolicy, load_policy
+from vorl_trl.execution.policy import EpomPolicy, default_checkpoint, load_policy
 
-MATS_LP_PRIOR = Path(__file__).resolve().parent.parent / "assets" / "mats_lp_prior.pt"
+MATS_LP_PRIOR = default_checkpoint().with_name("mats_lp_prior.pt")  # next to the shipped policy
 _PAD = 64  # network batches are padded to a multiple of this many rows
 _QUANTUM = 1e-4  # probabilities and values are rounded to this before the search reads them
 
