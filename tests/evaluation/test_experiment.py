@@ -229,7 +229,7 @@ def test_eval_config__gate_auto_is_the_whole_warm_static_preset_for_the_hybrid()
 
     auto = resolved(GateConfig(name="auto"))
     assert asdict(auto) == asdict(WarmStaticGate())  # features, prior, init, online: all of it
-    assert auto.features == "vorl" and auto.prior == 1.5
+    assert auto.features == "vorl" and auto.init == "warm" and not auto.online
     # a field given with gate=auto stays the user's
     mine = resolved(GateConfig(name="auto", tau_high=0.8, prior=0.5))
     assert mine.tau_high == 0.8 and mine.prior == 0.5 and mine.features == "vorl"

@@ -7,9 +7,11 @@ import math
 import pytest
 import torch
 
+from vorl_trl.execution.features import FEATURE_SETS
 from vorl_trl.execution.gate import (
     GATE_FEATURES,
     GateConfig,
+    WarmStaticGate,
     gate_probability,
     hysteresis_counters,
     load_gate,
@@ -18,6 +20,7 @@ from vorl_trl.execution.gate import (
     surrogate_score,
     switch_state,
 )
+from vorl_trl.execution.hybrid import initial_gate
 from vorl_trl.training.gate_fit import fit_gate, save_gate
 
 
@@ -139,3 +142,16 @@ def test_adapt__comparative_baselines_follow_a_scripted_sequence():
     st, q, y, labelled = adapt(st, z, torch.full((1, 2), 0.5), due, g)
     assert labelled.all() and y.tolist() == [[1.0, 1.0]]  # the planner is better for both
     assert (st.w > 0).all()  # p moves towards the planner
+
+
+def test_initial_gate__prior_shifts_the_fitted_bias_only():
+    """gate.prior is added to b0 of a warm or cold gate (0.0 in every preset since the shipped
+    policy's choice); frozen weights keep their own bias."""
+    names = FEATURE_SETS["vorl"]
+    assert WarmStaticGate().prior == 0.0
+    w0, b0 = initial_gate(WarmStaticGate(), names)
+    w1, b1 = initial_gate(WarmStaticGate(prior=0.7), names)
+    assert torch.equal(w0, w1) and abs(float(b1 - b0) - 0.7) < 1e-6 and w0.abs().sum() > 0
+    assert float(initial_gate(GateConfig(prior=-0.5), GATE_FEATURES)[1]) == -0.5
+    frozen = GateConfig(weights=[0.0] * len(GATE_FEATURES), bias=0.25, prior=3.0)
+    assert float(initial_gate(frozen, GATE_FEATURES)[1]) == 0.25

@@ -56,8 +56,8 @@ class GateConfig:
     unknown_radius: int | None = None  # window of features 5-6, defaults to R_s (SPEC)
     weights: list[float] = field(default_factory=list)  # frozen w (one per feature) overriding init
     bias: float | None = None  # frozen b overriding init
-    # added to the initial bias b0: a prior for the planner (a switch costs more than the
-    # probe's few-step advantage shows; README: the gate's features); presets warm_*: 1.5
+    # added to the initial bias b0: a prior for the planner (> 0) or the reactive branch (< 0);
+    # 0.0 for every preset since 2026-12-23 (chosen for the shipped policy; README: the gate's features)
     prior: float = 0.0
 
 
@@ -77,7 +77,6 @@ class WarmStaticGate(ColdStaticGate):
 
     name: str = "warm_static"
     init: str = "warm"
-    prior: float = 1.5  # a prior for the planner (README: the gate's features)
 
 
 @GATES.register

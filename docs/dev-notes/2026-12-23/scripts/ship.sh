@@ -1,8 +1,9 @@
 #!/bin/bash
-# Every figure that reads the reactive policy, rerun with the shipped v20 and its gate (one core each).
+# Every figure that reads the reactive policy, rerun with the shipped policy and its gate (one core each):
+# v20c as is (2026-12-23 21:27); v21-5.0M with prior 0.0 as R=/work/runs/ship22 bash ship.sh (23:04).
 set -u
 cd /work/main
-R=/work/runs/ship20; mkdir -p $R
+R=${R:-/work/runs/ship20}; mkdir -p $R
 export OMP_NUM_THREADS=1
 PY=.venv/bin/python; EV=.venv/bin/vorl-eval
 (
