@@ -42,7 +42,7 @@ class GateConfig:
     features: str = "paper"  # a name of features.FEATURE_SETS: paper (the SPEC's 8) or vorl
     tau_high: float = 0.6  # tau_H
     tau_low: float = 0.4  # tau_L
-    dwell: int = 3  # K
+    dwell: int = 8  # K (3 until 2026-12-23; README: the gate's hysteresis)
     window: int = 8  # W: history length for stuck / progress / oscillation
     update_every: int = 4  # Delta_up
     lr: float = 0.05  # eta
