@@ -51,9 +51,10 @@ METHODS = {
 def config(method: str, comm: CommConfig | None = None, **over) -> EvalConfig:
     ex, al = METHODS[method]
     # the gate that gate=auto resolved to when the digests were taken (the paper's features, no
-    # prior); gate=auto is the whole warm_static preset since
+    # prior, dwell 3); gate=auto is the whole warm_static preset since
     hybrid = ex is HybridExecutorConfig
-    gate = WarmStaticGate(features="paper", prior=0.0, checkpoint=str(OLD_GATE)) if hybrid else GateConfig(name="auto")
+    old = WarmStaticGate(features="paper", prior=0.0, dwell=3, checkpoint=str(OLD_GATE))
+    gate = old if hybrid else GateConfig(name="auto")
     executor = ex(checkpoint=str(MATS_LP_PRIOR)) if hybrid else ex()
     over = {"runs": 3, "record": 3, **over}
     cfg = EvalConfig(seed=10_000, progress=False, env=EnvConfig(**TINY),
