@@ -1,5 +1,5 @@
 # The planner branch alone (SPEC 4): BFS shortest path on the known-free cells of M_t to the goal.
-# Its values: the defaults of AstarExecutorConfig (vorl_trl/planning/astar.py); any field can be overridden.
+# Its values: the defaults of AstarExecutorConfig (vorl_trl/execution/astar.py); any field can be overridden.
 defaults:
   - astar_schema
   - _self_

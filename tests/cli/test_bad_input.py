@@ -20,7 +20,7 @@ from vorl_trl.errors import ConfigError
 from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, default_checkpoint
 from vorl_trl.integrity import save_atomic
 
-TINY = ["env=tiny", "runs=2", "progress=false"]
+TINY = ["env=tiny", "runs=2", "progress=false", "executor=random", "allocator=nearest"]
 HYBRID = [*TINY, "executor=hybrid"]
 
 

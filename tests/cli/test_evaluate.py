@@ -23,7 +23,7 @@ from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS
 
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
-TINY = ["env=tiny", "runs=3", "progress=false"]
+TINY = ["env=tiny", "runs=3", "progress=false", "executor=random", "allocator=nearest"]
 
 
 def _run_cli(*overrides: str, run_dir: Path) -> subprocess.CompletedProcess:

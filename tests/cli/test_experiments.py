@@ -192,14 +192,15 @@ def test_evaluate__missing_or_corrupt_checkpoint_names_the_file(
     assert ("no such file" in err) == (content is None)
 
 
-SWEEP = ["env=tiny", "runs=2", "env.max_steps=15", "progress=false", "env.dynamic_obstacles=1,3"]
+SWEEP = ["env=tiny", "runs=2", "env.max_steps=15", "progress=false", "executor=random", "allocator=nearest",
+         "env.dynamic_obstacles=1,3"]
 
 
 def _check_summary(sweep: Path, capsys, monkeypatch) -> None:
     (sweep / "2" / ".hydra").mkdir(parents=True)  # a job that wrote nothing (yet)
     monkeypatch.setattr(sys, "argv", ["vorl-report", str(sweep)])
     report_cli.main()
-    assert "3 jobs, 2 result rows, 1 missing" in capsys.readouterr().out
+    assert "3 jobs: 2 ok, 0 damaged, 1 missing, 0 not started; 2 result rows" in capsys.readouterr().out
     rows = _rows(sweep / "summary.csv")
     assert [(r["job"], r["status"], r["dynamic_obstacles"]) for r in rows] == [
         ("0", "ok", "1"), ("1", "ok", "3"), ("2", "missing", ""),

@@ -26,7 +26,7 @@ from vorl_trl.execution.gate import GATE_FEATURES, load_gate
 from vorl_trl.training.gate_fit import save_gate
 
 REPO = Path(__file__).resolve().parents[2]
-TINY = ["env=tiny", "runs=2", "progress=false"]
+TINY = ["env=tiny", "runs=2", "progress=false", "executor=random", "allocator=nearest"]
 
 
 def _main(monkeypatch, capsys, *argv: str) -> tuple[int, str, str]:
@@ -153,7 +153,7 @@ def test_sweep__a_bad_point_fails_before_the_first_job_and_report_lists_every_jo
     (sweep / "jobs.json").write_text(json.dumps({"jobs": jobs}))
     monkeypatch.setattr(sys, "argv", ["vorl-report", str(sweep)])
     report_cli.main()
-    assert "3 jobs, 2 result rows, 1 missing" in capsys.readouterr().out
+    assert "3 jobs: 2 ok, 0 damaged, 0 missing, 1 not started; 2 result rows" in capsys.readouterr().out
     with open(sweep / "summary.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [r["status"] for r in rows] == ["ok", "ok", "not started"]

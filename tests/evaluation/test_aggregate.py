@@ -10,7 +10,15 @@ import numpy as np
 from scipy import stats
 
 from vorl_trl.env import EnvConfig
-from vorl_trl.evaluation import RESULTS_COLUMNS, EvalConfig, evaluate, read_episode, summarize
+from vorl_trl.evaluation import (
+    RESULTS_COLUMNS,
+    EvalConfig,
+    NearestAllocatorConfig,
+    RandomExecutorConfig,
+    evaluate,
+    read_episode,
+    summarize,
+)
 from vorl_trl.evaluation.aggregate import aggregate, write_results_csv
 
 COLUMNS = (
@@ -71,7 +79,8 @@ def test_write_results_csv__exact_columns_and_nan_as_empty(tmp_path):
 
 def test_evaluate__writes_results_metrics_and_records(tmp_path):
     env = EnvConfig(size=12, robots=2, dynamic_obstacles=2, max_steps=40)
-    cfg = EvalConfig(runs=3, record=2, progress=False, env=env)
+    cfg = EvalConfig(runs=3, record=2, progress=False, env=env, executor=RandomExecutorConfig(),
+                     allocator=NearestAllocatorConfig())  # fmt: skip
     row = evaluate(cfg, tmp_path)
     name = "s12_n2_d2_nearest_random"
     assert row["setting"] == name and row["gate"] == "none" and row["runs"] == 3

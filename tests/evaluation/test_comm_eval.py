@@ -55,7 +55,8 @@ def config(method: str, comm: CommConfig | None = None, **over) -> EvalConfig:
     hybrid = ex is HybridExecutorConfig
     old = WarmStaticGate(features="paper", prior=0.0, dwell=3, checkpoint=str(OLD_GATE))
     gate = old if hybrid else GateConfig(name="auto")
-    executor = ex(checkpoint=str(MATS_LP_PRIOR)) if hybrid else ex()
+    # the digest was taken with no_path stay
+    executor = ex(checkpoint=str(MATS_LP_PRIOR), no_path="stay") if hybrid else ex()
     over = {"runs": 3, "record": 3, **over}
     cfg = EvalConfig(seed=10_000, progress=False, env=EnvConfig(**TINY),
                      executor=executor, allocator=al(), gate=gate, **over)  # fmt: skip

@@ -227,11 +227,11 @@ def step(world: World, executor) -> tuple[int, int]:
     return int(out.actions[0, 0]), int(out.branch[0, 0])
 
 
-def test_hybrid__a_two_step_dead_end_is_waited_out():
+def test_hybrid__no_path_stay_waits_out_a_two_step_dead_end():
     w = corridor(stale_marks="blocked")
     w.known[0, 1, 3] = 2  # a dynamic obstacle's mark cuts the only corridor (out of view)
     w.refresh()
-    hyb = HybridExecutor(HybridExecutorConfig(), frozen(20.0), Stay(0))
+    hyb = HybridExecutor(HybridExecutorConfig(no_path="stay"), frozen(20.0), Stay(0))
     hyb.reset(w)
     seq = [step(w, hyb), step(w, hyb)]
     assert seq == [(0, PLANNER), (0, PLANNER)]  # waits on the planner branch, goal kept
@@ -239,13 +239,13 @@ def test_hybrid__a_two_step_dead_end_is_waited_out():
     w.refresh()
     assert step(w, hyb) == (4, PLANNER)  # moves on along the corridor
     assert hyb.recoveries.sum().item() == 0
-    # the first round's reading of Algorithm 1 hands the dead-end step to the reactive branch
+    # the default, Algorithm 1 (no_path reactive), hands the dead-end step to the reactive branch
     w = corridor(stale_marks="blocked")
     w.known[0, 1, 3] = 2
     w.refresh()
-    old = HybridExecutor(HybridExecutorConfig(no_path="reactive"), frozen(20.0), Stay(0))
-    old.reset(w)
-    assert step(w, old)[1] == REACTIVE
+    default = HybridExecutor(HybridExecutorConfig(), frozen(20.0), Stay(0))
+    default.reset(w)
+    assert step(w, default)[1] == REACTIVE
 
 
 def test_hybrid__planner_robots_keep_the_priority_rule():

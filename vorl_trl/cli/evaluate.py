@@ -131,6 +131,16 @@ def record_map_size(node: DictConfig, env) -> None:
         node.env.size, node.env.height, node.env.width = max(H, W), H, W
 
 
+def resolved_yaml(node: DictConfig, typed: EvalConfig) -> str:
+    """`node` as YAML with the values validation settled in `typed`: the gate that `gate=auto`
+    became (all its fields) and the `env.stale_marks` reading that `auto` chose."""
+    node = copy.deepcopy(node)
+    with open_dict(node):
+        node.gate = OmegaConf.structured(typed.gate)
+        node.env.stale_marks = typed.env.stale_marks
+    return OmegaConf.to_yaml(node, resolve=True)
+
+
 def _map_note(cfg: EvalConfig) -> str | None:
     from vorl_trl.env.maps import map_with_info
 
@@ -185,11 +195,15 @@ def _run(cfg: DictConfig) -> None:
             typed = typed_config(cfg)
             typed.validate()
             specs, cfgs, texts = _settings(typed, list(HydraConfig.get().overrides.task))
+            checked = preflight(specs, cfgs)
         except ConfigError as err:
             _fail(str(err))
     exp = typed.experiment
     record_map_size(cfg, typed.env)
-    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    # what ran: the gate `auto` resolved to and the stale-mark reading (validated configs)
+    (out_dir / "config.yaml").write_text(resolved_yaml(cfg, typed))
+    if texts is not None:
+        texts = [resolved_yaml(OmegaConf.create(t), c) for t, c in zip(texts, cfgs, strict=True)]
     for note in dict.fromkeys(n for c in cfgs for n in [*c.notes(), _map_note(c)] if n):
         print(f"{PROG}: note: {note}", file=sys.stderr)
     progress = (lambda line: log.info(f"{PROG}: {line}")) if exp.name else None

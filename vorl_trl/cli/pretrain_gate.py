@@ -52,9 +52,11 @@ def _run(cfg: DictConfig) -> None:
         return build_allocator(typed.allocator, context)
 
     def make_executor():
+        # the gate-fitting rollouts wait at a dead-end (no_path stay), as the shipped gates were fitted
         if typed.reactive == "random":
-            return HybridExecutor(HybridExecutorConfig(), gate, RandomExecutor(typed.seed), typed.seed)
-        option = HybridExecutorConfig(checkpoint=typed.checkpoint)
+            option = HybridExecutorConfig(no_path="stay")
+            return HybridExecutor(option, gate, RandomExecutor(typed.seed), typed.seed)
+        option = HybridExecutorConfig(no_path="stay", checkpoint=typed.checkpoint)
         return HybridExecutor.from_config(option, gate, typed.seed, typed.device)
 
     typed.output = str(out_dir / Path(typed.output).name) if not Path(typed.output).is_absolute() else typed.output

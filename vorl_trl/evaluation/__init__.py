@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from vorl_trl.env.goals import NearestAllocatorConfig
 from vorl_trl.evaluation.aggregate import (
     CI_METHOD,
     RESULTS_COLUMNS,
@@ -12,12 +13,7 @@ from vorl_trl.evaluation.aggregate import (
     write_results_csv,
 )
 from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS, build_allocator, build_executor
-from vorl_trl.evaluation.config import (
-    EVAL_SEED,
-    EvalConfig,
-    NearestAllocatorConfig,
-    RandomExecutorConfig,
-)
+from vorl_trl.evaluation.config import EVAL_SEED, EvalConfig
 from vorl_trl.evaluation.experiment import evaluate
 from vorl_trl.evaluation.record import (
     RECORD_SPEC,
@@ -28,6 +24,7 @@ from vorl_trl.evaluation.record import (
 )
 from vorl_trl.evaluation.rollout import RolloutResult, rollout
 from vorl_trl.evaluation.runner import prepare, setting_of
+from vorl_trl.execution.base import RandomExecutorConfig
 
 __all__ = [
     "ALLOCATORS",

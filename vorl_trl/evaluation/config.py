@@ -17,6 +17,7 @@ from typing import Any
 
 import vorl_trl.allocation  # noqa: F401 - registers the allocators that `executor`/`allocator` name
 import vorl_trl.execution  # noqa: F401 - registers the executors
+from vorl_trl.allocation.allocators import CoupledAllocatorConfig
 from vorl_trl.env.comm import CommConfig
 from vorl_trl.env.config import (
     EnvConfig,
@@ -25,10 +26,10 @@ from vorl_trl.env.config import (
     check_seed,
     resolve_device,
 )
-from vorl_trl.env.goals import NearestAllocatorConfig
 from vorl_trl.errors import ConfigError
-from vorl_trl.execution.base import EXECUTORS, RandomExecutorConfig
+from vorl_trl.execution.base import EXECUTORS
 from vorl_trl.execution.gate import GATES, GateConfig, check_gate_config, gate_presets
+from vorl_trl.execution.hybrid import HybridExecutorConfig
 from vorl_trl.execution.policy import policy_stale_marks
 from vorl_trl.seeds import EVAL_SEED
 
@@ -151,10 +152,10 @@ class EvalConfig:
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
     def __post_init__(self) -> None:
-        if self.executor is None:
-            self.executor = RandomExecutorConfig()
+        if self.executor is None:  # the paper's method, as conf/eval.yaml composes it
+            self.executor = HybridExecutorConfig()
         if self.allocator is None:
-            self.allocator = NearestAllocatorConfig()
+            self.allocator = CoupledAllocatorConfig()
 
     def validate(self) -> EvalConfig:
         """Raise ConfigError (one line: what and why) on the first invalid field; returns self."""

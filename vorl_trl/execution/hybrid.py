@@ -64,16 +64,17 @@ RECOVERY_TRIGGERS = ("infeasible", "stall", "oscillation")
 class HybridExecutorConfig:
     """`executor=hybrid`. Recovery constants are ours: the paper names the triggers only.
 
-    The defaults do not punish a transient dead-end (issue 11): a robot whose planner has no
-    path waits (`no_path: stay`, the goal is kept), recovery fires on a stall only, oscillation
-    counts flips of the gate state, and planner robots keep the planner's priority rule.
-    `no_path: reactive` + `recovery_on: [infeasible, stall, oscillation]` +
-    `oscillation_from: branch` + `priority: false` is the first round's reading of the paper."""
+    A robot whose planner has no path runs the reactive branch for the step (`no_path:
+    reactive`, Algorithm 1; `stay` waits with the goal kept instead: the two are level on
+    500 development worlds at D = 32 / 64 / 128, docs/experiments). Recovery fires on a stall
+    only, oscillation counts flips of the gate state, and planner robots keep the planner's
+    priority rule. `recovery_on: [infeasible, stall, oscillation]` + `oscillation_from: branch`
+    + `priority: false` is a literal reading of the paper's recovery."""
 
     name: str = "hybrid"
     avoid_robots: bool = False  # planner.avoid_robots
     priority: bool = True  # planner robots yield to a lower-index robot aiming at their cell
-    no_path: str = "stay"  # stay: the planner waits | reactive: Algorithm 1 (s <- 0 for the step)
+    no_path: str = "reactive"  # reactive: Algorithm 1 (s <- 0 for the step) | stay: the planner waits
     switch: str = "gate"  # gate: hysteresis on p | rule: planner when it has a path (executor=rule)
     recovery: bool = True  # the recovery override
     recovery_on: list[str] = field(default_factory=lambda: ["stall"])  # of RECOVERY_TRIGGERS

@@ -109,7 +109,8 @@ def collect_probe_pairs(world: World, provider: GoalProvider, reactive: Executor
                         progress: bool = True, outcome: str = "robot") -> ProbePairs:  # fmt: skip
     """Run the base rollout of `world` to its end, probing every `every` steps (module doc)."""
     gate = GateConfig(name="cold_static", features="vorl")
-    base = HybridExecutor(HybridExecutorConfig(), gate, reactive, seed)
+    # the base rollout waits at a dead-end (no_path stay): both branches are probed from it
+    base = HybridExecutor(HybridExecutorConfig(no_path="stay"), gate, reactive, seed)
     base.reset(world)
     out_z, out_d, out_w, out_t = [], [], [], []
     bar = tqdm(total=world.T, desc="probe", unit="step", leave=False,
