@@ -1,4 +1,4 @@
-# vorl-probe: which branch is better for a robot, and can the gate's features tell (issue 11).
+# vorl-probe: which branch is better for a robot, and can the gate's features tell.
 # Typed by ProbeConfig (vorl_trl/cli/probe.py): every value (worlds 30, batches, seed 20 000,
 # horizon, every, w_dist, outcome, folds, checkpoint, fit, ...) is its default there, each
 # written once; `vorl-probe --cfg job` prints the composed config.

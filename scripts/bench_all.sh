@@ -8,12 +8,12 @@
 #   scripts/bench_all.sh /path/to/pogema_venv/bin/python [SECONDS]
 #
 # Run it on a quiet machine: every figure is wall-clock. The full JSON of each part goes to
-# $OUT (default: a new directory under /tmp).
+# $OUT (default: a new temporary directory).
 set -euo pipefail
 POGEMA=${1:?usage: scripts/bench_all.sh POGEMA_PYTHON [SECONDS]}
 SECONDS_EACH=${2:-10}
 BIN=${BIN:-$(dirname "$0")/../.venv/bin}
-OUT=${OUT:-$(mktemp -d /tmp/bench_all_XXXX)}
+OUT=${OUT:-$(mktemp -d -t bench_all_XXXX)}
 load() { cut -d' ' -f1-3 /proc/loadavg; }
 
 echo "bench_all: $(date -u +%FT%TZ) $(nproc) cores, load $(load), results in $OUT"

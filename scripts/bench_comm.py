@@ -1,4 +1,4 @@
-"""Env-step throughput with `comm=ideal` against `comm=limited` (issue 17), same sitting.
+"""Env-step throughput with `comm=ideal` against `comm=limited`, in one sitting.
 
 Both loops step one World with random feasible actions and reset its finished worlds; the
 limited loop also steps the channel (and resets its rows). The two are timed in alternating

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# GPU figures for the README (issue 18): env agent-steps/s at B in {1024, 8192, 32768} and PPO
+# GPU figures: env agent-steps/s at B in {1024, 8192, 32768} and PPO
 # agent-frames/s, all on one CUDA device, the CPU (numba) figure at B = 1024 beside them.
-# Not yet run: no GPU was lent when it was written. On a CUDA machine:
+# On a CUDA machine:
 #
 #   make setup                              # installs the CPU torch: swap in a CUDA build first, e.g.
 #   .venv/bin/pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cu128

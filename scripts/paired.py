@@ -14,6 +14,7 @@ import argparse
 import json
 import shlex
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -59,7 +60,7 @@ def main() -> None:
                               "planner_share": np.full(len(succ), np.nan), "wall": 0.0}
     for m in a.method:
         label, ov = m.split("=", 1)
-        r = run(a.common + shlex.split(ov), Path("/tmp/paired") / label)
+        r = run(a.common + shlex.split(ov), Path(tempfile.gettempdir()) / "paired" / label)
         results[label] = r
         s = summarize(r["success"])
         print(f"{label:>16}: SR {s['mean']:.3f} +- {s['ci95']:.3f}  EL_all {r['el_all'].mean():.1f}"

@@ -1,4 +1,4 @@
-"""CPU-time profile of one `vorl-eval` run (where the pipeline's time goes; issue 18).
+"""CPU-time profile of one `vorl-eval` run (where the pipeline's time goes).
 
     taskset -c 1 python scripts/profile_pipeline.py executor=hybrid allocator=coupled runs=100 \
         env.dynamic_obstacles=32 [--out prof.pstats] [--top 40]

@@ -36,8 +36,8 @@ def test_keep_freed_memory__freed_blocks_are_reused():
     default, ok, after = (int(x) for x in out)
     assert ok == 1
     assert default > 8 * 10_000  # each round faulted its 16k pages in again
-    # after it at most two of the 8 rounds map the block afresh (a clean-clone CI run saw one
-    # round, 16,384 faults, where this machine sees none); without it every round does
+    # after it at most two of the 8 rounds map the block afresh (one round, 16,384 faults, is
+    # seen on some runs, none on others); without it every round does
     assert after < default // 4
 
 

@@ -1,5 +1,5 @@
 # @package _global_
-# Robustness to limited, delayed and lossy communication (issue 17): each robot plans on its own
+# Robustness to limited, delayed and lossy communication: each robot plans on its own
 # map, maps and claims travel over the channel of vorl_trl/env/comm.py (comm=limited). 30 %
 # static, D = 16; 40x40 / 4 robots and 80x80 / 16 robots; range R_c in {inf, 10} cells
 # (Chebyshev), delay in {0, 5} steps, loss p in {0, 0.2, 0.5, 0.8}; VORL-EXPLORE (coupled +

@@ -1,4 +1,4 @@
-"""Tests for vorl_trl.env.comm: per-robot maps and the limited channel (issue 17)."""
+"""Tests for vorl_trl.env.comm: per-robot maps and the limited channel."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""comm=ideal / comm=limited in the evaluation (issue 17): identity, wrappers, records."""
+"""comm=ideal / comm=limited in the evaluation: identity, wrappers, records."""
 
 from __future__ import annotations
 
@@ -31,8 +31,8 @@ from vorl_trl.planning.bfs import goal_distances
 
 TINY = dict(size=16, robots=3, dynamic_obstacles=3, max_steps=60)
 # The hybrid's digest reads its policy and warm gate: pinned to the assets it was taken with (the
-# policy shipped until 2026-12-23, kept as MATS-LP's prior, and that day's paper-feature gate).
-OLD_GATE = Path(__file__).resolve().parents[1] / "data" / "gate_warm_paper_2026-12-21.pt"
+# first shipped policy, kept as MATS-LP's prior, and the paper-feature gate fitted for it).
+OLD_GATE = Path(__file__).resolve().parents[1] / "data" / "gate_warm_paper_k3.pt"
 
 # Digests of the records and metrics of 3 worlds (seed 10000) per method, computed with the code
 # before comm existed (main at 0b39e8a): comm=ideal must reproduce them bit for bit.

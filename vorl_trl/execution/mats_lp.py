@@ -5,7 +5,7 @@ observation window (`agents_to_plan` agents in all, Chebyshev radius `obs_radius
 intrinsic MDP of `mats_lp_kernels` (the shared map, the other robots standing still, soft
 collisions, reward `progress_reward` per new best BFS cost-to-go to the goal on the known map).
 The learned prior is a reactive policy of this project (`vorl_trl/assets/mats_lp_prior.pt`, the
-policy shipped until 2026-12-23, the same observation radius 5; kept as MATS-LP's own asset so
+first shipped reactive policy, the same observation radius 5; kept as MATS-LP's own asset so
 that retraining the reactive branch does not silently move a baseline whose Table I rows cost
 hours of CPU), not the reference's own CostTracer network: its action probabilities are
 the PUCT priors and the rollout policy, and its value head (summed over the planned agents)
