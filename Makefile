@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.setup-stamp
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test lint bench docs docs-serve clean results-docs
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -25,8 +25,20 @@ test: setup
 lint: setup
 	$(BIN)/ruff check vorl_trl tests
 
+# the docs' result pages, their plots and README's headline, from results/<preset>/
+results-docs: setup
+	$(BIN)/vorl-results docs
+
 bench: setup
 	$(BIN)/vorl-bench --size 40 --robots 4 --dynamic 8 --batch 1024 --seconds 5
 
+# The documentation site (mkdocs.yml, docs/) into site/; strict: a warning (a page missing from the
+# nav, a broken link) fails the build. Reads the sources statically: imports no torch.
+docs: setup
+	$(BIN)/mkdocs build --strict
+
+docs-serve: setup
+	$(BIN)/mkdocs serve
+
 clean:
-	rm -rf $(VENV) outputs/* multirun
+	rm -rf $(VENV) outputs/* multirun site

@@ -1,4 +1,4 @@
-# vorl-train: PPO for the reactive policy (SPEC section 5). Typed by TrainConfig
+# vorl-train: PPO for the reactive policy (docs/spec.md section 5). Typed by TrainConfig
 # (vorl_trl/training/config.py): every value (seed, threads, resume, init_weights, curriculum,
 # collector, ppo, shaping, eval, logger) is its default there, each written once, with its
 # reason; `vorl-train --cfg job` prints the composed config. Groups: env (default: the training

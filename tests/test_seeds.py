@@ -1,5 +1,6 @@
-"""The seed streams (SPEC 6): each command's default seed is its stream's, and no two streams
-share a seed (world k of a stream is a function of (seed, k): equal seeds share worlds)."""
+"""The seed streams (docs/spec.md section 6): each command's default seed is its stream's, and no
+two streams share a seed (world k of a stream is a function of (seed, k): equal seeds share
+worlds)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The package's shape: no function (or method, nested ones too) longer than 100 lines, counted
-from its `def` line to its last line, docstring and comments included; docs/layout.md names
-every file of the package, one line each."""
+from its `def` line to its last line, docstring and comments included; docs/reference/layout.md
+names every file of the package, one line each."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import vorl_trl
 
 ROOT = Path(vorl_trl.__file__).resolve().parent
 MAX_LINES = 100
-LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "layout.md"
+LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "reference" / "layout.md"
 
 
 def long_functions(root: Path = ROOT, limit: int = MAX_LINES) -> dict[str, int]:
@@ -70,7 +70,8 @@ def package_files(root: Path = ROOT) -> list[str]:
 
 
 def layout_entries(text: str) -> list[str]:
-    """The file names of docs/layout.md: the first word of each line that starts with vorl_trl/."""
+    """The file names of docs/reference/layout.md: the first word of each line that starts with
+    vorl_trl/."""
     return [line.split()[0] for line in text.splitlines() if line.startswith("vorl_trl/")]
 
 
@@ -79,4 +80,4 @@ def test_layout__names_every_file_of_the_package_once():
     twice = sorted({name for name in listed if listed.count(name) > 1})
     files = package_files()
     missing, gone = sorted(set(files) - set(listed)), sorted(set(listed) - set(files))
-    assert not (twice or missing or gone), f"docs/layout.md: listed twice {twice}, not listed {missing}, no such file {gone}"
+    assert not (twice or missing or gone), f"docs/reference/layout.md: listed twice {twice}, not listed {missing}, no such file {gone}"

@@ -14,11 +14,20 @@ options up once the modules that register them are imported.
 
 from __future__ import annotations
 
+import importlib
 import inspect
 from dataclasses import fields, is_dataclass
 from typing import Any
 
 from vorl_trl.errors import ConfigError
+
+
+def load_class(path: str) -> type:
+    """The class at `path` ("package.module.Class"), imported when asked: a config dataclass
+    names the class it stands for this way, so the config modules load without the heavy
+    modules of the implementations (torch, numba) and without importing them back."""
+    module, _, name = path.rpartition(".")
+    return getattr(importlib.import_module(module), name)
 
 
 def option_name(config: Any) -> str:

@@ -1,4 +1,4 @@
-"""The seed streams of SPEC section 6, each defined here once.
+"""The seed streams of docs/spec.md section 6, each defined here once.
 
 World k of a stream is a function of (seed, k) alone, so two streams with different seeds never
 share a world; each stream numbers its worlds from 0. Evaluation seeds (the final tables) are

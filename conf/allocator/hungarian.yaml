@@ -1,4 +1,5 @@
-# scipy linear_sum_assignment of the due robots to the free frontiers, cost = d - w * u (SPEC 3).
+# scipy linear_sum_assignment of the due robots to the free frontiers, cost = d - w * u
+# (docs/spec.md section 3).
 # Its values: the defaults of HungarianAllocatorConfig (vorl_trl/allocation/allocators.py); any field can be overridden.
 defaults:
   - hungarian_schema

@@ -1,4 +1,5 @@
-# The planner branch alone (SPEC 4): BFS shortest path on the known-free cells of M_t to the goal.
+# The planner branch alone (docs/spec.md section 4): BFS shortest path on the known-free cells of
+# M_t to the goal.
 # Its values: the defaults of AstarExecutorConfig (vorl_trl/execution/astar.py); any field can be overridden.
 defaults:
   - astar_schema

@@ -1,7 +1,7 @@
 # @package _global_
-# The coupling ablation of the paper (Fig. 5, SPEC 4 and 6): 40x40, 30 % static, 4 robots,
-# D = 32. Base = voronoi + rule, CA = coupled + rule, CP = voronoi + hybrid (warm_static gate),
-# Full = coupled + hybrid (warm_static gate).
+# The coupling ablation of the paper (Fig. 5, docs/spec.md section 4 and 6): 40x40, 30 % static, 4
+# robots, D = 32. Base = voronoi + rule, CA = coupled + rule, CP = voronoi + hybrid (warm_static
+# gate), Full = coupled + hybrid (warm_static gate).
 #   vorl-eval +experiment=ablation_coupling
 #   vorl-eval +experiment=ablation_coupling runs=2 experiment.scale=0.3 env.max_steps=30
 defaults:

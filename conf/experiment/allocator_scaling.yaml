@@ -1,9 +1,10 @@
 # @package _global_
-# Allocator scaling (the paper's Fig. 4, SPEC 6): 80x80, 30 % static, D = 16, N in {4, 8, 16,
-# 32, 64}; greedy, hungarian and auction with `experiment.params.baseline_executor` (astar: the
-# decoupled pipelines the paper describes, frontier allocator + planner), against coupled with
-# `experiment.params.coupled_executor` (hybrid with the warm_static gate: VORL-EXPLORE).
-# `experiment.params.baseline_executor=hybrid` compares the allocators under one executor.
+# Allocator scaling (the paper's Fig. 4, docs/spec.md section 6): 80x80, 30 % static, D = 16, N in
+# {4, 8, 16, 32, 64}; greedy, hungarian and auction with `experiment.params.baseline_executor`
+# (astar: the decoupled pipelines the paper describes, frontier allocator + planner), against
+# coupled with `experiment.params.coupled_executor` (hybrid with the warm_static gate:
+# VORL-EXPLORE). `experiment.params.baseline_executor=hybrid` compares the allocators under one
+# executor.
 #   vorl-eval +experiment=allocator_scaling
 #   vorl-eval +experiment=allocator_scaling runs=2 experiment.scale=0.3 env.max_steps=30
 defaults:

@@ -1,13 +1,14 @@
 # @package _global_
-# Table I of the paper (SPEC 6): the executors with the coupled allocator, 30 % static obstacles,
-# 40x40 / 4 robots and 80x80 / 16 robots, D in {8, 16, 32, 64}: 56 settings.
+# Table I of the paper (docs/spec.md section 6): the executors with the coupled allocator, 30 %
+# static obstacles, 40x40 / 4 robots and 80x80 / 16 robots, D in {8, 16, 32, 64}: 56 settings.
 #   vorl-eval +experiment=table1                                   # 100 runs each
 #   vorl-eval +experiment=table1 experiment.select=[VORL-EXPLORE]          # 8 settings
 #   vorl-eval +experiment=table1 experiment.select=[MATS-LP] experiment.params.mats_lp_expansions=50
 #   vorl-eval +experiment=table1 runs=2 experiment.scale=0.3 env.max_steps=30   # smoke run
-# VORL-A* = astar + coupled, VORL-RL = rl + coupled, VORL-EXPLORE = hybrid + coupled + warm_static (frozen gate, SPEC 6);
-# the baselines MATS-LP = mats_lp + coupled and ICBS = icbs + coupled (same goals, same filter),
-# DHC = dhc + coupled and PICO = pico + coupled (trained here, vorl-train-dhc; README).
+# VORL-A* = astar + coupled, VORL-RL = rl + coupled, VORL-EXPLORE = hybrid + coupled + warm_static
+# (frozen gate, docs/spec.md section 6); the baselines MATS-LP = mats_lp + coupled and ICBS = icbs +
+# coupled (same goals, same filter), DHC = dhc + coupled and PICO = pico + coupled (trained here,
+# vorl-train-dhc; README).
 experiment:
   name: table1
   title: "Table I: executor comparison (30 % static obstacles)"

@@ -1,6 +1,7 @@
 # @package _global_
-# Table II of the paper (SPEC 6): severe traffic, 40x40, 30 % static, D = 128, 4 robots; the
-# hybrid executor with the coupled allocator and the four gate variants (cold|warm x static|adapt).
+# Table II of the paper (docs/spec.md section 6): severe traffic, 40x40, 30 % static, D = 128, 4
+# robots; the hybrid executor with the coupled allocator and the four gate variants (cold|warm x
+# static|adapt).
 #   vorl-eval +experiment=table2
 #   vorl-eval +experiment=table2 runs=2 experiment.scale=0.3 env.max_steps=30   # smoke run
 defaults:

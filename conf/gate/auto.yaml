@@ -1,4 +1,5 @@
-# warm_static (frozen, SPEC 6) for a gated executor (executor=hybrid), no gate otherwise
+# warm_static (frozen, docs/spec.md section 6) for a gated executor (executor=hybrid), no gate
+# otherwise.
 # Its values: the defaults of AutoGate (vorl_trl/execution/gate.py); any field can be overridden.
 defaults:
   - auto_schema

@@ -106,7 +106,7 @@ CASES = [
     ("eval", [*TINY, "executor=rl", "executor.checkpoint={empty}"], ["empty.pt", "empty"]),
     ("eval", [*TINY, "executor=rl", "executor.checkpoint={flipped}"], ["flip.pt", "digest"]),
     # weights of another network: the loader names its file (no search of traceback frames)
-    ("eval", [*TINY, "executor=rl", "executor.checkpoint={mismatch}"], ["mismatch.pt", "size mismatch"]),
+    ("eval", [*TINY, "executor=rl", "executor.checkpoint={mismatch}"], ["mismatch.pt", "has shape"]),
     ("eval", [*TINY, "+experiment=smoke", "experiment.scale=0"], ["experiment.scale", "0"]),
     ("eval", ["-m", *TINY, "env.p_occ=0.3,1.5,0.2"], ["job env.p_occ=1.5:", "p_occ"]),
     (

@@ -213,7 +213,7 @@ def test_preset__resume_with_another_config_is_refused(monkeypatch, capsys, tmp_
     argv = ["+experiment=smoke", "runs=2", "env.max_steps=10", "progress=false"]
     assert _main(monkeypatch, capsys, *argv, f"hydra.run.dir={run}")[0] == 0
     code, _, err = _main(monkeypatch, capsys, *argv, "seed=10007", f"resume={run}")
-    assert code == 2 and "was run with another config" in err
+    assert code == 2 and "was made with another config: seed (10000 -> 10007)" in err
 
 
 def test_preset__disk_full_mid_run_is_one_line_and_keeps_the_finished_settings(

@@ -1,4 +1,5 @@
-"""Episode records (SPEC 7): written, read back, exact keys/dtypes/shapes, internally consistent."""
+"""Episode records (docs/spec.md section 7): written, read back, exact keys/dtypes/shapes,
+internally consistent."""
 
 from __future__ import annotations
 

@@ -224,7 +224,6 @@ def test_stale_marks__policy_window_reads_them_as_its_policy_was_trained():
 
 def test_stale_marks__auto_follows_the_policy_in_training_and_evaluation(tmp_path, monkeypatch):
     from vorl_trl.errors import ConfigError
-    from vorl_trl.evaluation import config as eval_config
     from vorl_trl.execution.policy import PolicyConfig, policy_stale_marks
     from vorl_trl.training.config import TrainConfig
 
@@ -237,7 +236,10 @@ def test_stale_marks__auto_follows_the_policy_in_training_and_evaluation(tmp_pat
         bad.validate()
     assert policy_stale_marks() == "passable"  # the shipped checkpoint reads them as free
     seen = []
-    monkeypatch.setattr(eval_config, "policy_stale_marks", lambda path: seen.append(path) or "passable")
+    # the evaluation config imports the reader when it needs it (validation imports no torch)
+    from vorl_trl.execution import policy as policy_module
+
+    monkeypatch.setattr(policy_module, "policy_stale_marks", lambda path: seen.append(path) or "passable")
     from vorl_trl.evaluation.config import EvalConfig
     from vorl_trl.execution.rl_executor import RlExecutorConfig
 

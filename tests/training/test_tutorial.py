@@ -1,6 +1,6 @@
-"""The README's "Train your own TorchRL algorithm on this env" block runs as written: plain
-TorchRL (MultiAgentConvNet, MultiAgentMLP, MaskedCategorical on ("agents", "action_mask"),
-ClipPPOLoss, GAE, Collector) on the public env, for its two iterations."""
+"""The "Train your own TorchRL algorithm on this env" block of docs/howto/own-algorithm.md runs
+as written: plain TorchRL (MultiAgentConvNet, MultiAgentMLP, MaskedCategorical on ("agents",
+"action_mask"), ClipPPOLoss, GAE, Collector) on the public env, for its two iterations."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[2] / "docs" / "howto" / "own-algorithm.md"
 MARKER = "<!-- tutorial: tests/training/test_tutorial.py executes the python block below -->"
 
 

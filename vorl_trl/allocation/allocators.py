@@ -1,4 +1,5 @@
-"""The allocators of SPEC section 3, each with its config dataclass (field `name` = registry key).
+"""The allocators of docs/spec.md section 3, each with its config dataclass (field `name` = registry
+key).
 
 All work on a `Round` (frontier lists and BFS distances d(x_i, f), see `base`); only the robots
 due in the round get a new goal, and a robot with no reachable frontier gets (-1, -1).
@@ -6,18 +7,22 @@ due in the round get a new goal, and a robot with no reachable frontier gets (-1
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
 from vorl_trl.allocation.base import (
-    ALLOCATORS,
-    AllocatorConfig,
     FrontierAllocator,
     Round,
     nearest_index,
+)
+from vorl_trl.allocation.config import (  # noqa: F401 - re-exported
+    AuctionAllocatorConfig,
+    CoupledAllocatorConfig,
+    ExploreLiteAllocatorConfig,
+    GreedyAllocatorConfig,
+    HungarianAllocatorConfig,
+    VoronoiAllocatorConfig,
 )
 from vorl_trl.allocation.frontiers import frontier_clusters
 from vorl_trl.allocation.scoring import (
@@ -43,18 +48,6 @@ _INT_MAX = torch.iinfo(torch.int64).max
 # --------------------------------------------------------------------------- greedy
 
 
-@ALLOCATORS.register
-@dataclass
-class GreedyAllocatorConfig(AllocatorConfig):
-    """`allocator=greedy`: each robot takes its BFS-nearest frontier (Yamauchi), uncoordinated."""
-
-    name: str = "greedy"
-
-    @staticmethod
-    def associated_class() -> type:
-        return GreedyAllocator
-
-
 class GreedyAllocator(FrontierAllocator):
     nearest_only = True
 
@@ -63,22 +56,6 @@ class GreedyAllocator(FrontierAllocator):
 
 
 # --------------------------------------------------------------------------- hungarian
-
-
-@ALLOCATORS.register
-@dataclass
-class HungarianAllocatorConfig(AllocatorConfig):
-    """`allocator=hungarian`: min-cost one-to-one matching of the due robots to the frontiers not
-    held by the other robots, cost = d(x_i, f) - utility_weight * u[f]; a robot left without a
-    frontier (fewer frontiers than robots, or none reachable among the free ones) shares its
-    cheapest reachable frontier."""
-
-    name: str = "hungarian"
-    utility_weight: float = 1.0  # steps one unknown cell in the sensing window is worth
-
-    @staticmethod
-    def associated_class() -> type:
-        return HungarianAllocator
 
 
 def hungarian_assign(cost: np.ndarray, feasible: np.ndarray) -> np.ndarray:
@@ -123,25 +100,6 @@ class HungarianAllocator(FrontierAllocator):
 
 
 # --------------------------------------------------------------------------- auction
-
-
-@ALLOCATORS.register
-@dataclass
-class AuctionAllocatorConfig(AllocatorConfig):
-    """`allocator=auction`: sequential single-item auction. Each round every due robot still
-    without a goal bids utility_weight * u'[f] - d(x_i, f) on the unsold frontiers; the highest
-    bid wins, and u' of every frontier f' is then multiplied by (1 - overlap of the sensing
-    windows of f' and the sold frontier), so nearby frontiers lose the cells the winner will
-    see. Goals held by the robots not due count as sold. A robot whose reachable frontiers are
-    all sold bids on them again (shared)."""
-
-    name: str = "auction"
-    utility_weight: float = 1.0  # steps one unknown cell in the sensing window is worth
-    discount_radius: int | None = None  # radius of the discount windows; None: R_s, < 0: none
-
-    @staticmethod
-    def associated_class() -> type:
-        return AuctionAllocator
 
 
 def window_overlap(cells: torch.Tensor, won: torch.Tensor, radius: int) -> torch.Tensor:
@@ -198,25 +156,6 @@ class AuctionAllocator(FrontierAllocator):
 # --------------------------------------------------------------------------- explore_lite
 
 
-@ALLOCATORS.register
-@dataclass
-class ExploreLiteAllocatorConfig(AllocatorConfig):
-    """`allocator=explore_lite`: m-explore's rule, each robot on its own. Frontier cells are
-    grouped into 8-connected clusters; cost = potential_scale * Euclidean distance from the
-    robot to the cluster's nearest cell - gain_scale * cluster size (cells); the goal is the
-    cluster cell nearest to the cluster's centroid (among the robot's reachable cells, so that
-    it is a free cell of F_t the planner can reach)."""
-
-    name: str = "explore_lite"
-    potential_scale: float = 3.0
-    gain_scale: float = 1.0
-    min_frontier_size: int = 1  # cells
-
-    @staticmethod
-    def associated_class() -> type:
-        return ExploreLiteAllocator
-
-
 class ExploreLiteAllocator(FrontierAllocator):
     def choose(self, rnd: Round) -> torch.Tensor:
         world, fr = rnd.world, rnd.fr
@@ -254,43 +193,6 @@ class ExploreLiteAllocator(FrontierAllocator):
 
 
 # --------------------------------------------------------------------------- voronoi / coupled
-
-
-@ALLOCATORS.register
-@dataclass
-class CoupledAllocatorConfig(AllocatorConfig):
-    """`allocator=coupled`: eq. 4 with the robot's live fidelity p_{i,t}. Each robot's candidates
-    are its Voronoi cell (BFS distance, ties to the lower index; all of F_t when its cell is
-    empty); u, d and r are min-max normalized over the candidates; the goal is argmax Phi."""
-
-    name: str = "coupled"
-    repulsion_radius: int = 3  # R_u (paper)
-    sigma_x: float = 2.0  # range of the teammate-position term of eq. 5 (cells)
-    sigma_g: float = 2.0  # range of the teammate-goal term of eq. 5 (cells)
-    beta: float = 1.0  # goal term / position term
-    # With u, d, r normalized over the candidates, distance has to outweigh utility for short
-    # tours: lambda0 in {4, 8} gave the shortest EL of {0.5, 1, 2, 4, 8} on 40x40/4 robots and
-    # 80x80/16 robots with the astar executor (utility then breaks near-ties).
-    lambda0: float = 4.0  # distance weight at p = 1
-    lambda1: float = 4.0  # added distance weight at p = 0
-    rho0: float = 1.0  # repulsion weight at p = 1
-    rho1: float = 2.0  # added repulsion weight at p = 0
-
-    @staticmethod
-    def associated_class() -> type:
-        return CoupledAllocator
-
-
-@ALLOCATORS.register
-@dataclass
-class VoronoiAllocatorConfig(CoupledAllocatorConfig):
-    """`allocator=voronoi`: eq. 4 with p fixed at 1 (no fidelity coupling: lambda0, rho0)."""
-
-    name: str = "voronoi"
-
-    @staticmethod
-    def associated_class() -> type:
-        return VoronoiAllocator
 
 
 class CoupledAllocator(FrontierAllocator):

@@ -18,23 +18,12 @@ from typing import Any, ClassVar
 
 import torch
 
+from vorl_trl.allocation.config import AllocatorConfig  # noqa: F401 - re-exported
 from vorl_trl.allocation.frontiers import Frontiers, cells_at, frontier_cells
 from vorl_trl.env.dynamics import UNKNOWN, flat_index, window_cells
 from vorl_trl.env.goals import ALLOCATORS, GoalProvider
 from vorl_trl.env.world import World
 from vorl_trl.planning.bfs import UNREACHABLE, distance_fields, frontier_distances
-
-
-@dataclass
-class AllocatorConfig:
-    """Fields every allocator has; each allocator's config subclasses this and sets `name`."""
-
-    name: str = ""
-    # A robot with no frontier reachable over known-free cells gets (-1, -1) (False), or (True) is
-    # sent as close as it can get to the frontier nearest to it when the cells where a dynamic
-    # obstacle was last seen (and unknown cells) count as passable: there it re-observes those
-    # marks, stale once the obstacle has moved on (M_t keeps a cell's last observed value).
-    approach_unreachable: bool = True
 
 
 @dataclass

@@ -23,6 +23,7 @@ COMMANDS = {
     "vorl-report": "report",
     "vorl-animate": "animate",
     "vorl-probe": "probe",
+    "vorl-results": "results",
 }
 # one line each, for `python -m vorl_trl` (the Hydra commands' --help headers say the same)
 DESCRIPTIONS = {
@@ -34,6 +35,7 @@ DESCRIPTIONS = {
     "vorl-report": "summarise a sweep directory (vorl-eval -m ...) into summary.csv / summary.md",
     "vorl-animate": "render recorded episodes (vorl-eval ... record=K) as GIFs",
     "vorl-probe": "which branch is better for a robot, and how well the gate's feature sets predict it",
+    "vorl-results": "publish a preset run into results/ and generate the docs' result pages from it",
 }
 
 

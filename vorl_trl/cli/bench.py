@@ -22,18 +22,20 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-
-import torch
+from typing import TYPE_CHECKING
 
 from vorl_trl import __version__
-from vorl_trl.env import make_env
 from vorl_trl.errors import ConfigError
-from vorl_trl.evaluation.benchmarks import bench_allocation
 from vorl_trl.memory import keep_freed_memory
+
+if TYPE_CHECKING:
+    import torch
 
 
 def random_feasible(mask: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """Uniform over the feasible actions: argmax of iid uniforms restricted to mask [..., 5]."""
+    import torch
+
     u = torch.rand(mask.shape, generator=generator, device=mask.device)
     return torch.where(mask, u, -1.0).argmax(-1)
 
@@ -43,6 +45,10 @@ def bench_env(
     backend: str = "auto",
 ) -> dict:
     """Step the TorchRL env (auto-resetting finished worlds) for `seconds`; returns throughput."""
+    import torch
+
+    from vorl_trl.env import make_env
+
     env = make_env(
         size=size,
         robots=robots,
@@ -179,6 +185,7 @@ def bench_network(overrides: list[str], seconds: float) -> dict:
     step-size times and the second ppo.epochs x F / minibatch_size times, so
     `bound_agent_frames_per_s` is what training cannot exceed with this network on this
     machine, whatever the env, allocator, shaping, loss and optimizer cost."""
+    import torch
     from hydra import compose, initialize_config_module
     from hydra.errors import HydraException
 
@@ -248,6 +255,13 @@ def _fail(message: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
+    """`vorl-bench`; SIGTERM / Ctrl-C: one line, exit 143 / 130 (a timing prints at its end)."""
+    from vorl_trl.cli.signals import run_interruptible
+
+    run_interruptible("vorl-bench", lambda: _main(argv), lambda: None)
+
+
+def _main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="vorl-bench", description=__doc__)
     p.add_argument("--version", action="version", version=f"vorl-bench {__version__}")
     p.add_argument("--mode", choices=("env", "allocation", "train", "network"), default="env")
@@ -291,6 +305,8 @@ def main(argv: list[str] | None = None) -> None:
         if getattr(a, key) is None:
             setattr(a, key, value)
     if a.mode == "allocation":
+        from vorl_trl.evaluation.benchmarks import bench_allocation
+
         try:
             result = bench_allocation(a.size, a.robots, a.dynamic, a.batch, a.allocator,
                                       a.warmup, a.repeats, a.device, a.seed)

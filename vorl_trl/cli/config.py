@@ -27,14 +27,12 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
 from vorl_trl import __version__
+from vorl_trl.allocation import config as _allocators  # noqa: F401 - registers their configs
 from vorl_trl.cli.rundir import initialize_conf
-from vorl_trl.env.comm import COMMS
-from vorl_trl.env.config import ENVS
+from vorl_trl.env.config import ALLOCATORS, COMMS, ENVS
 from vorl_trl.errors import ConfigError
-from vorl_trl.evaluation.components import ALLOCATORS, EXECUTORS
 from vorl_trl.evaluation.config import EvalConfig
-from vorl_trl.execution.gate import GATES
-from vorl_trl.execution.policy import POLICIES
+from vorl_trl.execution.config import EXECUTORS, GATES, POLICIES  # every executor's config too
 
 # The configs: the repository's conf/, installed as the package vorl_trl.conf (pyproject.toml).
 CONF_MODULE = "vorl_trl.conf"
@@ -119,6 +117,38 @@ def handle_version(prog: str, argv: list[str]) -> None:
     if "--version" in argv or "-V" in argv:
         print(f"{prog} {__version__}")
         sys.exit(0)
+
+
+# flags after which Hydra's own `--help` path runs (it also prints or does something else)
+_HYDRA_OWN_HELP = {"--hydra-help", "--cfg", "-c", "--info", "-i", "--shell-completion", "-sc",
+                   "--config-path", "-cp", "--config-name", "-cn", "--config-dir", "-cd",
+                   "--package", "-p", "--resolve", "-m", "--multirun"}  # fmt: skip
+
+
+def handle_help(config_name: str, argv: list[str], conf_dir: str = CONF_PATH) -> None:
+    """`--help` (`-h`) printed as Hydra prints it (the `HELP` template: header, the groups from
+    conf/, the composed config with the command line's overrides, footer), then exit 0.
+    Hydra's own `--help` lists every config group through a copy of the whole config store per
+    group (seconds with this package's schemas); this composes once. Any other flag, or an
+    override that does not compose, leaves it to Hydra."""
+    flags = {t.split("=", 1)[0] for t in argv if t.startswith("-")}
+    if not flags & {"--help", "-h"} or flags & _HYDRA_OWN_HELP:
+        return
+    import string
+
+    overrides = [t for t in argv if not t.startswith("-")]
+    try:
+        with initialize_conf(conf_dir):
+            cfg = compose(config_name, overrides=overrides, return_hydra_config=True)
+            template = cfg.hydra.help.template  # its interpolations resolved here
+    except Exception:  # noqa: BLE001 - Hydra reports a bad override its own way
+        return
+    job = OmegaConf.masked_copy(cfg, [k for k in cfg.keys() if k != "hydra"])
+    text = string.Template(template).safe_substitute(
+        CONFIG=OmegaConf.to_yaml(job), FLAGS_HELP="", HYDRA_CONFIG_GROUPS="", APP_CONFIG_GROUPS=""
+    )
+    print(text)
+    sys.exit(0)
 
 
 # One registry per config group; every option is stored as `<group>/<name>_schema`.
@@ -266,3 +296,35 @@ def _added_keys(node: DictConfig, path: str = "") -> str | None:
             if found:
                 return found
     return None
+
+
+def check_loadable(what: str, load: Callable[[], object]) -> object:
+    """`load()` now, before any work: a missing, unreadable, corrupt, non-finite or misshapen
+    file (what the loaders raise) becomes one ConfigError line, `what` (e.g. `checkpoint=P`)
+    before it. Returns what `load()` returned."""
+    try:
+        return load()
+    except ConfigError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError) as err:
+        text = str(err).strip()
+        if isinstance(err, OSError) and err.strerror:
+            text = f"{err.strerror}" + (f" ({err.filename})" if err.filename else "")
+        line = text.splitlines()[0] if text else type(err).__name__
+        raise ConfigError(f"{what}: {line}") from None
+
+
+def check_option(group: str, option: object) -> None:
+    """The ranges of a group option's fields (`evaluation.config.OPTION_RANGES`: an allocator's
+    sigma_x > 0, ...) and finite floats, as `vorl-eval` checks them, for the commands that take
+    an `allocator` too (training, gate pre-training, the probe). ConfigError (one line)."""
+    from vorl_trl.env.config import check_finite, check_range
+    from vorl_trl.evaluation.config import OPTION_RANGES
+
+    if option is None or not is_dataclass(option):
+        return
+    check_finite(option, f"{group}.")
+    for name, (lo, hi, lo_open) in OPTION_RANGES.items():
+        value = getattr(option, name, None)
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            check_range(f"{group}.{name}", value, lo, hi, lo_open=lo_open)

@@ -34,26 +34,25 @@ from vorl_trl.cli import rundir
 from vorl_trl.cli.config import (
     CONF_PATH,
     explain_config_error,
+    handle_help,
     handle_version,
     is_config_group,
     precheck,
     register_configs,
     typed_config,
 )
-from vorl_trl.env.threads import evaluation_threads
 from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation.config import EvalConfig, ExperimentConfig
-from vorl_trl.evaluation.experiment import (
+from vorl_trl.evaluation.settings import (
     PARTIAL_RESULTS,
     SETTINGS_DIR,
     SettingSpec,
     apply_scale,
     check_experiment,
     expand,
-    preflight,
-    run_experiment,
 )
 from vorl_trl.memory import keep_freed_memory
+from vorl_trl.resume import append_history, check_allow
 
 PROG = "vorl-eval"
 log = logging.getLogger("vorl_trl.cli.evaluate")  # stdout and the job's .log (cli.config.JOB_LOGGING)
@@ -165,6 +164,43 @@ def _settings(typed: EvalConfig, overrides: list[str]):
 _checked: list[EvalConfig] = []  # the typed config of each job precheck validated
 _record_bytes: list[int] = []  # and the bytes its episode records will take, about
 _prepared: list[tuple] = []  # and its (specs, cfgs, texts, (names, built)), reused by a single run
+_nodes: list[DictConfig] = []  # and its composed config
+_resumed: dict = {}  # what a resume changes (`_check_resume`), for the run's history.jsonl
+
+# What a resumed run may change without resume_allow= (none of it changes a setting's results).
+RESUME_MAY_CHANGE = ("progress", "resume", "overwrite", "tensorboard", "animate", "resume_allow")
+
+
+def _check_resume(where: Path, node: DictConfig, typed: EvalConfig) -> dict:
+    """Before anything is written: the run dir's config.yaml against the config this command
+    would write there (ConfigError naming the fields it changes beyond RESUME_MAY_CHANGE and
+    resume_allow=), and the settings the earlier run finished there, read and checked."""
+    import yaml
+
+    from vorl_trl.evaluation.experiment import _load_done
+    from vorl_trl.resume import resume_changes
+
+    saved_path = where / "config.yaml"
+    earlier = any((where / name).exists() for name in EARLIER)
+    if not saved_path.is_file():
+        if earlier:
+            raise ConfigError(f"resume={typed.resume}: {saved_path} is missing, so the earlier "
+                              "run's config is unknown; overwrite=true starts afresh")  # fmt: skip
+        return {}
+    try:
+        saved = yaml.safe_load(saved_path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise ConfigError(f"resume={typed.resume}: {saved_path} cannot be read ({type(err).__name__})") from None
+    if not isinstance(saved, dict):
+        raise ConfigError(f"resume={typed.resume}: {saved_path} holds no config")
+    node = copy.deepcopy(node)
+    record_map_size(node, typed.env)
+    new = yaml.safe_load(resolved_yaml(node, typed))
+    changes = resume_changes(typed.resume, saved, new, RESUME_MAY_CHANGE, typed.resume_allow)
+    if _prepared:  # the settings done there: readable, and of this config (or run again)
+        _, cfgs, _, (names, _) = _prepared[0]
+        _load_done(where, names, cfgs, rerun_changed=bool(typed.resume_allow))
+    return changes
 
 
 def _validate(cfg: DictConfig, overrides: list[str]) -> None:
@@ -172,9 +208,11 @@ def _validate(cfg: DictConfig, overrides: list[str]) -> None:
     every setting of a preset, their executors and allocators built (checkpoints read)."""
     typed = typed_config(cfg)
     typed.validate()
+    check_allow(typed.resume_allow, OmegaConf.to_container(cfg), typed.resume)
     specs, cfgs, texts = _settings(typed, overrides)
-    checked = preflight(specs, cfgs)
+    checked = _heavy().preflight(specs, cfgs)  # the first import of torch: the config is valid
     _checked.append(typed)
+    _nodes.append(cfg)
     _prepared.append((specs, cfgs, texts, checked))
     # a record holds the shared map (int8) and the robots' and obstacles' cells per step
     _record_bytes.append(sum(
@@ -195,20 +233,22 @@ def _run(cfg: DictConfig) -> None:
             typed = typed_config(cfg)
             typed.validate()
             specs, cfgs, texts = _settings(typed, list(HydraConfig.get().overrides.task))
-            checked = preflight(specs, cfgs)
+            checked = _heavy().preflight(specs, cfgs)
         except ConfigError as err:
             _fail(str(err))
     exp = typed.experiment
     record_map_size(cfg, typed.env)
     # what ran: the gate `auto` resolved to and the stale-mark reading (validated configs)
     (out_dir / "config.yaml").write_text(resolved_yaml(cfg, typed))
+    append_history(out_dir, PROG, list(HydraConfig.get().overrides.task), _resumed.get("changes", {}),
+                   typed.resume_allow, typed.resume)  # fmt: skip
     if texts is not None:
         texts = [resolved_yaml(OmegaConf.create(t), c) for t, c in zip(texts, cfgs, strict=True)]
     for note in dict.fromkeys(n for c in cfgs for n in [*c.notes(), _map_note(c)] if n):
         print(f"{PROG}: note: {note}", file=sys.stderr)
     progress = (lambda line: log.info(f"{PROG}: {line}")) if exp.name else None
     try:
-        outputs = run_experiment(exp, specs, cfgs, out_dir, log=progress, configs=texts,
+        outputs = _heavy().run_experiment(exp, specs, cfgs, out_dir, log=progress, configs=texts,
                                  resume=typed.resume is not None, checked=checked)  # fmt: skip
     except ConfigError as err:
         _fail(str(err))
@@ -251,6 +291,8 @@ def claim_dir(argv: list[str]) -> list[str]:
             raise ConfigError(f"resume={typed.resume} and hydra.run.dir={given} name two dirs")
         argv = [t for t in argv if not t.startswith("hydra.run.dir=")]
         argv.append(f"hydra.run.dir={where}")
+        if _nodes:
+            _resumed["changes"] = _check_resume(where, _nodes[0], typed)
     hint = "give resume={dir} to continue it or overwrite=true to replace it"
     allow = typed.overwrite or typed.resume is not None
     return rundir.claim_pinned(
@@ -258,18 +300,52 @@ def claim_dir(argv: list[str]) -> list[str]:
     )
 
 
+def _heavy():
+    """The evaluation code (torch, numba): imported once the command line is known to be valid,
+    so that `--help`, `--version` and a bad config answer at once; one torch thread first
+    (`env.threads.evaluation_threads`, before the first torch op)."""
+    from vorl_trl.env.threads import evaluation_threads
+
+    evaluation_threads()
+    from vorl_trl.evaluation import experiment
+
+    return experiment
+
+
 def main() -> None:
-    evaluation_threads()  # before the first torch op
     keep_freed_memory()
     argv = sys.argv[1:]
     handle_version(PROG, argv)
+    handle_help(CONFIG_NAME, argv)
     _checked.clear()
     _record_bytes.clear()
     _prepared.clear()
-    message = precheck(CONF_PATH, CONFIG_NAME, argv, _validate)
-    if message:
-        _fail(message)
-    rundir.run_claimed(_fail, claim_dir, _run)
+    _nodes.clear()
+    _resumed.clear()
+
+    def body() -> None:
+        message = precheck(CONF_PATH, CONFIG_NAME, argv, _validate)
+        if message:
+            _fail(message)
+        rundir.run_claimed(_fail, claim_dir, _run)
+
+    rundir.run_interruptible(PROG, body, lambda: kept(rundir.claimed()))
+
+
+def kept(run_dir: Path | None) -> str | None:
+    """What an interrupted run left: the settings it finished (resume= continues), or for a
+    sweep the jobs done."""
+    if run_dir is None or not run_dir.is_dir():
+        return None
+    done = sorted(run_dir.glob(f"**/{SETTINGS_DIR}/*.json"))
+    if not done:
+        return None
+    from vorl_trl.evaluation.report import JOBS_FILE
+
+    if (run_dir / JOBS_FILE).is_file():
+        return f"partial results kept in {run_dir} (vorl-report {run_dir} lists the jobs done)"
+    return (f"partial results kept in {run_dir / SETTINGS_DIR} ({len(done)} settings done; "
+            f"resume={run_dir} continues)")  # fmt: skip
 
 
 if __name__ == "__main__":

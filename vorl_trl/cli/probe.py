@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -19,23 +20,26 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-import torch
 from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from vorl_trl.cli.config import CONF_PATH, handle_version, register_configs
-from vorl_trl.env.config import EnvConfig
-from vorl_trl.env.threads import evaluation_threads
-from vorl_trl.env.world import World
+from vorl_trl.cli import rundir
+from vorl_trl.cli.config import (
+    CONF_PATH,
+    check_loadable,
+    check_option,
+    handle_help,
+    handle_version,
+    precheck,
+    register_configs,
+    typed_config,
+)
+from vorl_trl.env.config import EnvConfig, check_device, check_finite, check_range, check_seed
 from vorl_trl.errors import ConfigError
-from vorl_trl.evaluation.components import build_allocator
-from vorl_trl.execution.features import FEATURE_SETS
-from vorl_trl.execution.rl_executor import RlExecutor
+from vorl_trl.execution.config import FEATURE_SETS
 from vorl_trl.memory import keep_freed_memory
 from vorl_trl.seeds import DEV_SEED
-from vorl_trl.training.gate_fit import fit_gate, save_gate
-from vorl_trl.training.probe import ALL_FEATURES, collect_probe_pairs, cross_validated_auc
 
 PROG = "vorl-probe"
 log = logging.getLogger("vorl_trl.cli.probe")  # stdout and the job's .log (cli.config.JOB_LOGGING)
@@ -51,7 +55,7 @@ class ProbeConfig:
     batches: int = 1  # batches of `worlds` (fresh world ids each)
     # obstacle counts the batches cycle through (batch k: entry k % len); [] = env's own
     dynamic_obstacles: list[int] = field(default_factory=list)
-    seed: int = DEV_SEED  # development seeds (SPEC 6)
+    seed: int = DEV_SEED  # development seeds (docs/spec.md section 6)
     horizon: int = 4  # H: steps each branch runs from a probed state
     every: int = 16  # a probe every this many steps of the base rollout
     w_dist: float = 3.0  # weight of the robot's BFS progress against the cells it observes first
@@ -62,9 +66,15 @@ class ProbeConfig:
     l2: float = 1e-3
     device: str = "cpu"
     progress: bool = True
+    overwrite: bool = False  # allow a run dir that holds an earlier probe (replaced)
 
     def validate(self) -> ProbeConfig:
+        check_finite(self)
+        check_seed(self.seed)
+        check_device(self.device)
         self.env.validate()
+        check_range("w_dist", self.w_dist, 0.0)
+        check_range("l2", self.l2, 0.0)
         for key in ("worlds", "batches", "horizon", "every"):
             if getattr(self, key) < 1:
                 raise ConfigError(f"{key} must be at least 1, got {getattr(self, key)}")
@@ -86,6 +96,14 @@ ConfigStore.instance().store(name="probe_schema", node=ProbeConfig)
 
 
 def run_probe(cfg: ProbeConfig, out_dir: Path) -> dict:
+    import torch
+
+    from vorl_trl.env.world import World
+    from vorl_trl.evaluation.components import build_allocator
+    from vorl_trl.execution.rl_executor import RlExecutor
+    from vorl_trl.training.gate_fit import fit_gate, save_gate
+    from vorl_trl.training.probe import ALL_FEATURES, collect_probe_pairs, cross_validated_auc
+
     tic = time.perf_counter()
     reactive = RlExecutor(cfg.checkpoint, cfg.device)
     context = {"seed": cfg.seed, "env": cfg.env, "reassign_every": cfg.env.reassign_every}
@@ -126,25 +144,80 @@ def run_probe(cfg: ProbeConfig, out_dir: Path) -> dict:
     return summary
 
 
+def _fail(message: str) -> None:
+    print(f"{PROG}: error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def _typed(cfg: DictConfig) -> ProbeConfig:
+    """The typed config, every field checked, the allocator built and the reactive policy
+    `checkpoint=` read (finite, of its network's shapes): before the run dir exists."""
+    typed: ProbeConfig = typed_config(cfg).validate()
+    check_option("allocator", typed.allocator)
+    # the config is valid: now torch (one thread, before the first op) and the components
+    from vorl_trl.env.threads import evaluation_threads
+
+    evaluation_threads()
+    from vorl_trl.evaluation.components import build_allocator
+    from vorl_trl.execution.policy import load_policy
+
+    context = {"seed": typed.seed, "env": typed.env, "reassign_every": typed.env.reassign_every}
+    check_loadable(f"allocator={getattr(typed.allocator, 'name', typed.allocator)}",
+                   lambda: build_allocator(typed.allocator, context))  # fmt: skip
+    check_loadable(f"checkpoint={typed.checkpoint}", lambda: load_policy(typed.checkpoint, typed.device))
+    return typed
+
+
+def auc_hint(summary: dict) -> str | None:
+    """Why an AUC is nan, when one is: too few decided states, or of one class, to score."""
+    if not any(math.isnan(v) for v in summary["auc"].values()):
+        return None
+    return (f"note: AUC nan: {summary['decided']} decided states (planner better in "
+            f"{summary['planner_better']:.2f}) are too few, or all of one class, for {PROG} to "
+            "score a feature set; give more worlds= or batches= (or a larger env)")  # fmt: skip
+
+
 @hydra.main(config_path=CONF_PATH, config_name="probe", version_base="1.3")
 def _run(cfg: DictConfig) -> None:
     try:
-        typed: ProbeConfig = OmegaConf.to_object(cfg).validate()
+        typed = _typed(cfg)
     except ConfigError as err:
-        print(f"vorl-probe: error: {err}", file=sys.stderr)
-        sys.exit(2)
+        _fail(str(err))
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     s = run_probe(typed, out_dir)
     aucs = ", ".join(f"{k} {v:.3f}" for k, v in s["auc"].items())
     log.info(f"vorl-probe: {s['states']} states, {s['decided']} decided "
           f"(planner better in {s['planner_better']:.2f}); AUC {aucs}; {s['wall_s']}s -> {out_dir}")
+    hint = auc_hint(s)
+    if hint:
+        print(f"{PROG}: {hint}", file=sys.stderr)
+
+
+# what the run dir of an earlier probe holds (a new probe into it is refused unless overwrite)
+EARLIER = ("metrics.json", "pairs.pt")
+
+
+def _claim(argv: list[str], typed: ProbeConfig | None) -> list[str]:
+    if typed is None or rundir.no_run(argv):
+        return argv
+    return rundir.claim_pinned(CONF_PATH, "probe", argv, EARLIER, typed.overwrite,
+                               "give overwrite=true to replace it")  # fmt: skip
 
 
 def main() -> None:
-    evaluation_threads()  # before the first torch op
     keep_freed_memory()
-    handle_version(PROG, sys.argv[1:])
-    _run()
+    argv = sys.argv[1:]
+    handle_version(PROG, argv)
+    handle_help("probe", argv)
+    checked: list[ProbeConfig] = []
+
+    def body() -> None:
+        message = precheck(CONF_PATH, "probe", argv, lambda cfg, _: checked.append(_typed(cfg)))
+        if message:
+            _fail(message)
+        rundir.run_claimed(_fail, lambda a: _claim(a, checked[0] if checked else None), _run)
+
+    rundir.run_interruptible(PROG, body, lambda: None)  # its files are written at the end only
 
 
 

@@ -22,8 +22,8 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir, initialize_config_module
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
+from vorl_trl.cli.signals import run_interruptible as _run_interruptible
 from vorl_trl.errors import ConfigError
-from vorl_trl.evaluation.report import JOBS_FILE
 
 LOCK = ".vorl.lock"
 
@@ -101,6 +101,7 @@ def write_jobs(sweep_dir: Path, jobs: list[list[str]]) -> None:
     """jobs.json of a sweep dir: every job's overrides (vorl-report lists the ones that never
     ran)."""
     from vorl_trl.evaluation.aggregate import write_json
+    from vorl_trl.evaluation.report import JOBS_FILE
 
     write_json(sweep_dir / JOBS_FILE, {"jobs": [{"job": str(i), "overrides": o}
                                                 for i, o in enumerate(jobs)]})  # fmt: skip
@@ -160,6 +161,7 @@ def claim(
         handle.close()
         raise ConfigError(f"run dir {run_dir} cannot be written: {err.strerror}") from None
     _held.append(handle)
+    remove_stale_temps(run_dir)
     return run_dir
 
 
@@ -200,12 +202,54 @@ def run_claimed(
     run: Callable[[], None],
 ) -> None:
     """sys.argv through `claim_argv` (`fail` with its ConfigError), then `run()` (Hydra's main)
-    holding the claimed dir's lock, released when it returns or exits."""
+    holding the claimed dir's lock, released when it returns or exits. The claimed dir is
+    `claimed()` meanwhile (for the line of an interrupted run)."""
     try:
         sys.argv = [sys.argv[0], *claim_argv(sys.argv[1:])]
     except ConfigError as err:
         fail(str(err))
+    _claimed[:] = [pinned_dir(sys.argv[1:])]
     try:
         run()
     finally:
         release()
+
+
+_claimed: list[Path | None] = []  # the dir of the command this process runs
+
+
+def claimed() -> Path | None:
+    """The run (or sweep) dir the running command claimed, None before it did."""
+    return _claimed[0] if _claimed else None
+
+
+def remove_stale_temps(run_dir: Path) -> list[Path]:
+    """Temporary files an earlier process left in `run_dir` (and its checkpoints/, settings/)
+    when it was killed mid-write: `*.tmp` of the atomic writers. Only for a claimed dir (no
+    other process writes there). The files removed."""
+    removed = []
+    for folder in (run_dir, run_dir / "checkpoints", run_dir / "settings"):
+        if not folder.is_dir():
+            continue
+        for path in folder.glob("*.tmp"):
+            try:
+                if path.is_file():
+                    path.unlink()
+                    removed.append(path)
+            except OSError:
+                pass
+    return removed
+
+
+def pinned_dir(argv: list[str]) -> Path | None:
+    """The run (or sweep) dir a pinned command line names."""
+    key = "hydra.sweep.dir" if is_multirun(argv) else "hydra.run.dir"
+    value = override_value(argv, key)
+    return Path(value) if value else None
+
+
+def run_interruptible(prog: str, run: Callable[[], None], kept: Callable[[], str | None]) -> None:
+    """`vorl_trl.cli.signals.run_interruptible` for a command that claims a run dir (`kept()`
+    may read `claimed()`)."""
+    _claimed.clear()
+    _run_interruptible(prog, run, kept)

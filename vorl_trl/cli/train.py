@@ -1,6 +1,6 @@
 """`vorl-train`: PPO for the reactive policy (conf/train.yaml); files go to the Hydra run dir.
 
-    vorl-train                                   # SPEC 5's training distribution, 64x64 / 64 robots
+    vorl-train          # docs/spec.md section 5's training distribution, 64x64 / 64 robots
     vorl-train env.size=16 env.robots=4 env.dynamic_obstacles=2 \\
         collector.total_frames=4096 collector.frames_per_batch=1024 hydra.run.dir=DIR
     vorl-train resume=DIR/checkpoints/last.pt collector.total_frames=8192 hydra.run.dir=DIR
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from dataclasses import asdict
 
 from vorl_trl.cli import early_threads, running_command  # noqa: E402  (sets no thread state itself)
 
@@ -30,8 +31,15 @@ from omegaconf import DictConfig  # noqa: E402
 
 from vorl_trl import __version__  # noqa: E402
 from vorl_trl.cli import trainer  # noqa: E402
-from vorl_trl.cli.config import CONF_PATH, register_configs, typed_config  # noqa: E402
-from vorl_trl.training.config import TrainConfig, check_resume, resume_checkpoint  # noqa: E402
+from vorl_trl.cli.config import CONF_PATH, check_option, register_configs, typed_config  # noqa: E402
+from vorl_trl.resume import check_allow  # noqa: E402
+from vorl_trl.training.config import (  # noqa: E402
+    TrainConfig,
+    check_init_weights,
+    check_resume,
+    check_resume_config,
+    resume_checkpoint,
+)
 
 PROG = "vorl-train"
 log = logging.getLogger("vorl_trl.cli.train")  # stdout and the job's .log (cli.config.JOB_LOGGING)
@@ -82,9 +90,15 @@ def _typed(cfg: DictConfig) -> TrainConfig:
     """The typed, validated config (the resume checkpoint read and checked); ConfigError."""
     typed = typed_config(cfg)
     typed.validate()
+    check_option("allocator", typed.allocator)
+    check_init_weights(typed)
+    check_allow(typed.resume_allow, asdict(typed), typed.resume)
+    changes = {}
     if typed.resume is not None:
-        check_resume(typed)
+        ckpt = check_resume(typed)
         typed.resume = str(resume_checkpoint(typed.resume))
+        changes = check_resume_config(typed, ckpt)
+    trainer.sitting(changes, typed.resume_allow, typed.resume)
     return typed
 
 

@@ -44,20 +44,34 @@ def _fail(message: str) -> None:
 
 
 def _typed(cfg: DictConfig) -> DqnTrainConfig:
+    from dataclasses import asdict
+
+    from vorl_trl.resume import check_allow, resume_changes
+
     typed = typed_config(cfg)
     typed.validate()
+    check_allow(typed.resume_allow, asdict(typed), typed.resume)
+    changes = {}
     if typed.resume is not None:
         typed.resume = str(resume_checkpoint(typed.resume))
+        from vorl_trl.execution.dhc import DhcNet
+        from vorl_trl.integrity import check_tensors
         from vorl_trl.training.dqn import load_checkpoint
 
         try:
             ckpt = load_checkpoint(typed.resume)
+            if ckpt["net_config"] == asdict(typed.net):
+                check_tensors(typed.resume, "policy", ckpt["policy"], DhcNet(typed.net).state_dict())
         except (OSError, ValueError, KeyError, RuntimeError) as err:
             raise ConfigError(f"resume={typed.resume}: {str(err).splitlines()[0]}") from None
-        from dataclasses import asdict
-
         if ckpt["net_config"] != asdict(typed.net):
             raise ConfigError(f"resume={typed.resume}: the checkpoint's net {ckpt['net_config']} is not net={asdict(typed.net)}")
+        saved = ckpt.get("config")
+        if not isinstance(saved, dict) or not saved:
+            raise ConfigError(f"resume={typed.resume}: the checkpoint holds no config to compare this run's with")
+        changes = resume_changes(typed.resume, saved, asdict(typed), DqnTrainConfig.RESUME_MAY_CHANGE,
+                                 typed.resume_allow)  # fmt: skip
+    trainer.sitting(changes, typed.resume_allow, typed.resume)
     return typed
 
 

@@ -14,9 +14,10 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from vorl_trl.cli import rundir
-from vorl_trl.cli.config import CONF_PATH, handle_version, precheck
+from vorl_trl.cli.config import CONF_PATH, handle_help, handle_version, precheck
 from vorl_trl.errors import ConfigError
 from vorl_trl.memory import keep_freed_memory
+from vorl_trl.resume import append_history
 
 # what the run dir of an earlier training run holds
 EARLIER = ("checkpoints/last.pt", "metrics.json")
@@ -29,15 +30,29 @@ def fail(prog: str, message: str) -> NoReturn:
     sys.exit(2)
 
 
+_sitting: dict = {}  # what the last `typed_of` found: the resume's changes (rundir.HISTORY)
+
+
+def sitting(changes: dict, allow: list[str], resumed_from: str | None) -> None:
+    """Called by a command's `typed_of`: the fields this sitting changes from the resumed run
+    (`vorl_trl.resume.resume_changes`), for the run's history.jsonl."""
+    _sitting.clear()
+    _sitting.update(changes=changes, allow=list(allow), resumed_from=resumed_from)
+
+
 def start_job(prog: str, cfg: DictConfig, typed_of: Callable[[DictConfig], object]) -> tuple:
     """In the `hydra.main` of a job: (its typed config, its run dir), the resolved config
-    written to <run dir>/config.yaml; a ConfigError fails with one line (exit 2)."""
+    written to <run dir>/config.yaml and the sitting appended to its history.jsonl; a
+    ConfigError fails with one line (exit 2)."""
     out_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         typed = typed_of(cfg)
     except ConfigError as err:
         fail(prog, str(err))
     (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    append_history(out_dir, prog, list(HydraConfig.get().overrides.task),
+                   _sitting.get("changes", {}), _sitting.get("allow", ()),
+                   _sitting.get("resumed_from"))  # fmt: skip
     return typed, out_dir
 
 
@@ -63,13 +78,28 @@ def main(prog: str, config_name: str, typed_of: Callable[[DictConfig], object], 
     (its ConfigError: one line, exit 2); the run dir claimed; `run()` (the `hydra.main`)."""
     argv = sys.argv[1:]
     handle_version(prog, argv)
+    handle_help(config_name, argv)
     keep_freed_memory()
     checked: list = []
-    message = precheck(CONF_PATH, config_name, argv, lambda cfg, _: checked.append(typed_of(cfg)))
-    if message:
-        fail(prog, message)
-    rundir.run_claimed(
-        lambda message: fail(prog, message),
-        lambda argv: claim_dir(config_name, argv, checked[0] if checked else None),
-        run,
-    )
+
+    def body() -> None:
+        message = precheck(CONF_PATH, config_name, argv, lambda cfg, _: checked.append(typed_of(cfg)))
+        if message:
+            fail(prog, message)
+        rundir.run_claimed(
+            lambda message: fail(prog, message),
+            lambda argv: claim_dir(config_name, argv, checked[0] if checked else None),
+            run,
+        )
+
+    rundir.run_interruptible(prog, body, lambda: kept(rundir.claimed()))
+
+
+def kept(run_dir: Path | None) -> str | None:
+    """What an interrupted training run left: its last checkpoint, if any."""
+    if run_dir is None:
+        return None
+    ckpt = run_dir / "checkpoints" / "last.pt"
+    if ckpt.is_file():
+        return f"the last checkpoint kept in {ckpt} (resume={run_dir} continues)"
+    return None

@@ -1,21 +1,21 @@
-"""The batched exploration world and its TorchRL environment."""
+"""The batched exploration world and its TorchRL environment (imported on first use: the
+package and its config module load without torch)."""
 
 from __future__ import annotations
 
-from vorl_trl.env.config import EnvConfig, RewardConfig
-from vorl_trl.env.exploration_env import ExplorationEnv, make_env
-from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
-from vorl_trl.env.world import StepInfo, World
-from vorl_trl.errors import ConfigError
+from vorl_trl.lazy import lazy_exports
 
-__all__ = [
-    "ConfigError",
-    "EnvConfig",
-    "ExplorationEnv",
-    "GoalProvider",
-    "NearestFrontierGoals",
-    "RewardConfig",
-    "StepInfo",
-    "World",
-    "make_env",
-]
+_EXPORTS = {
+    "ConfigError": "vorl_trl.errors",
+    "EnvConfig": "vorl_trl.env.config",
+    "ExplorationEnv": "vorl_trl.env.exploration_env",
+    "GoalProvider": "vorl_trl.env.goals",
+    "LiveMaskCategorical": "vorl_trl.env.action_mask",
+    "NearestFrontierGoals": "vorl_trl.env.goals",
+    "RewardConfig": "vorl_trl.env.config",
+    "StepInfo": "vorl_trl.env.world",
+    "World": "vorl_trl.env.world",
+    "make_env": "vorl_trl.env.exploration_env",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -1,9 +1,9 @@
 """Limited, delayed and lossy communication: per-robot maps and the channel between them.
 
-`comm=ideal` (the default) is the synchronized shared map of SPEC 1: no object of this module
-is made and every result is the one without it. `comm=limited` gives each robot i its own map
-M^i_t (int8, the SPEC 1 encoding) and a per-cell stamp (the step the value was observed), and
-steps a channel after each sensing update of the world (`CommChannel.step`):
+`comm=ideal` (the default) is the synchronized shared map of docs/spec.md section 1: no object of
+this module is made and every result is the one without it. `comm=limited` gives each robot i its
+own map M^i_t (int8, the docs/spec.md section 1 encoding) and a per-cell stamp (the step the value
+was observed), and steps a channel after each sensing update of the world (`CommChannel.step`):
 
 1. own sensing: robot i writes its R_s window (the values the world's map took there this step,
    which are what robot i sees now) with stamp t; a cell whose value changed joins its outbox;
@@ -24,10 +24,10 @@ steps a channel after each sensing update of the world (`CommChannel.step`):
    dropped by the reader.
 
 The world's own map stays the union of what the robots know (the per-cell newest observation is
-the shared map of SPEC 1 exactly), so frontiers, `done`, coverage and the SPEC 7 `known` are
-unchanged. Two backends give identical results: a numba kernel (`comm_kernels`, CPU, one world
-per parallel iteration, work proportional to the cells that move) and the dense tensor functions
-here (any device).
+the shared map of docs/spec.md section 1 exactly), so frontiers, `done`, coverage and the
+docs/spec.md section 7 `known` are unchanged. Two backends give identical results: a numba kernel
+(`comm_kernels`, CPU, one world per parallel iteration, work proportional to the cells that move)
+and the dense tensor functions here (any device).
 """
 
 from __future__ import annotations
@@ -38,89 +38,10 @@ from dataclasses import dataclass
 import torch
 
 from vorl_trl.env.comm_kernels import LOSS_PURPOSE
-from vorl_trl.env.config import check_range
+from vorl_trl.env.config import COMMS, MAX_STEPS, CommConfig, LimitedComm, check_range  # noqa: F401 - re-exported
 from vorl_trl.env.dynamics import FREE, OCCUPIED, UNKNOWN, frontiers, window_cells
 from vorl_trl.env.rng import keyed_uniform
 from vorl_trl.errors import ConfigError
-from vorl_trl.registry import Registry
-
-# The `comm` group: CommConfig is `ideal`, LimitedComm below `limited`.
-COMMS = Registry("comm")
-# stamps and outbox ranks are int16: 3 T_max + 2 must fit
-MAX_STEPS = 10_000
-
-
-@COMMS.register
-@dataclass
-class CommConfig:
-    """The `comm` group: `ideal` (the shared map of SPEC 1) or `limited` (per-robot maps)."""
-
-    name: str = "ideal"
-    range: int | None = None  # R_c, cells (see range_metric); null: unlimited
-    range_metric: str = "chebyshev"  # chebyshev: max(|dr|, |dc|); hops: BFS steps on the known map
-    delay: int = 0  # steps from send to arrival
-    loss: float = 0.0  # probability that one (sender, receiver) link drops a step's message
-    relay: bool = False  # forward over chains of links within one step
-    bandwidth: int | None = None  # changed cells per message (the rest queued); null: all
-    claim_ttl: int = 20  # steps after which a teammate's last received claim is dropped
-    resync: int = 10  # every `resync` steps a robot queues its whole map again; 0: never
-    backend: str = "auto"  # auto (numba on the CPU), numba, torch
-
-    @property
-    def limited(self) -> bool:
-        return self.name == "limited"
-
-    def validate(self) -> CommConfig:
-        if self.name not in COMMS:
-            raise ConfigError(f"unknown comm {self.name!r}: use {' or '.join(COMMS.names())}")
-        for key in ("range", "delay", "bandwidth", "claim_ttl", "resync"):
-            value = getattr(self, key)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
-                raise ConfigError(f"comm.{key} must be an integer, got {value!r}")
-        if isinstance(self.loss, bool) or not isinstance(self.loss, (int, float)):
-            raise ConfigError(f"comm.loss must be a number, got {self.loss!r}")
-        if isinstance(self.loss, float) and not math.isfinite(self.loss):
-            raise ConfigError(f"comm.loss={self.loss} is not a finite number")
-        if self.range is not None:
-            check_range("comm.range", self.range, 0)
-        check_range("comm.delay", self.delay, 0, MAX_STEPS)
-        check_range("comm.loss", self.loss, 0.0, 1.0)
-        if self.bandwidth is not None:
-            check_range("comm.bandwidth", self.bandwidth, 1)
-        check_range("comm.claim_ttl", self.claim_ttl, 0)
-        check_range("comm.resync", self.resync, 0)
-        if not isinstance(self.relay, bool):
-            raise ConfigError(f"comm.relay must be true or false, got {self.relay!r}")
-        if self.range_metric not in ("chebyshev", "hops"):
-            raise ConfigError(f"comm.range_metric must be chebyshev or hops, got {self.range_metric!r}")
-        if self.backend not in ("auto", "numba", "torch"):
-            raise ConfigError(f"comm.backend must be auto, numba or torch, got {self.backend!r}")
-        if not self.limited and self != CommConfig(name=self.name, backend=self.backend):
-            raise ConfigError("comm=ideal has no channel fields: use comm=limited to set them")
-        return self
-
-    def tag(self) -> str:
-        """Short name of the channel for setting names, e.g. `comm-r10-d5-p0.2`."""
-        hops = "h" if self.range_metric == "hops" else ""
-        parts = ["comm", f"r{'inf' if self.range is None else self.range}{hops}", f"d{self.delay}",
-                 f"p{self.loss:g}"]  # fmt: skip
-        if self.relay:
-            parts.append("relay")
-        if self.bandwidth is not None:
-            parts.append(f"bw{self.bandwidth}")
-        if self.claim_ttl != CommConfig.claim_ttl:
-            parts.append(f"ttl{self.claim_ttl}")
-        if self.resync != CommConfig.resync:
-            parts.append(f"sync{self.resync}")
-        return "-".join(parts)
-
-
-@COMMS.register
-@dataclass
-class LimitedComm(CommConfig):
-    """`comm=limited`: per-robot maps over the limited, delayed, lossy channel (the fields)."""
-
-    name: str = "limited"
 
 
 @dataclass

@@ -5,20 +5,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any, ClassVar
-
-import torch
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from vorl_trl.env.layouts import LAYOUTS
 from vorl_trl.errors import ConfigError
-from vorl_trl.registry import Registry
+from vorl_trl.registry import Registry, load_class
 
-# SPEC section 1: episode budgets of the paper's maps; any other size gets 8 * max(H, W).
+if TYPE_CHECKING:
+    import torch
+
+# docs/spec.md section 1: episode budgets of the paper's maps; any other size gets 8 * max(H, W).
 _T_MAX = {40: 320, 80: 480, 64: 512}
 
 
 # Seeds are whole int64 values (the keyed hash and torch.Generator take 64 bits): a seed that
-# does not fit is refused rather than wrapped (SPEC 6: a seed names its worlds).
+# does not fit is refused rather than wrapped (docs/spec.md section 6: a seed names its worlds).
 SEED_LIMIT = 1 << 63
 
 
@@ -73,7 +74,7 @@ def check_range(
 
 @dataclass
 class RewardConfig:
-    """Per-robot reward shaping (EPOM-like, SPEC section 5)."""
+    """Per-robot reward shaping (EPOM-like, docs/spec.md section 5)."""
 
     goal: float = 1.0  # reaching the assigned goal cell
     step: float = -0.0001  # every step
@@ -91,7 +92,8 @@ ENVS = Registry("env")
 @ENVS.register
 @dataclass
 class EnvConfig:
-    """The world of SPEC section 1; the defaults are Table I's small setting (`env=default`).
+    """The world of docs/spec.md section 1; the defaults are Table I's small setting
+    (`env=default`).
 
     `p_occ` is the static density; when `p_occ_max` is set, each world draws its density from
     U[p_occ, p_occ_max] (the training distribution). `map` is None (random), a built-in layout
@@ -125,7 +127,7 @@ class EnvConfig:
     # `passable` (the obstacle has most likely moved on; the cell is re-observed on approach) or
     # `auto`: the executor's own reading (`Executor.stale_marks`: passable for the planner and
     # the hybrid; for the reactive policy, as its window reads them, `PolicyConfig.stale_marks`:
-    # blocked for the shipped one); a World left at `auto` reads them as passable.
+    # passable for the shipped one); a World left at `auto` reads them as passable.
     stale_marks: str = "auto"
     # free cells outside the largest 4-connected component: `largest` closes them (said on
     # stderr and in the run's metadata), `error` refuses such a map
@@ -247,8 +249,8 @@ class S80Env(EnvConfig):
 @ENVS.register
 @dataclass
 class FactoryEnv(EnvConfig):
-    """`env=factory`: the factory scene (SPEC 6), the built-in warehouse layout, 4 robots, 2
-    patrolling pedestrians."""
+    """`env=factory`: the factory scene (docs/spec.md section 6), the built-in warehouse layout, 4
+    robots, 2 patrolling pedestrians."""
 
     name: ClassVar[str] = "factory"
     map: str | None = "factory"
@@ -271,8 +273,8 @@ class TinyEnv(EnvConfig):
 @ENVS.register
 @dataclass
 class TrainEnv(EnvConfig):
-    """`env=train`: the training distribution (SPEC 5), 64x64, 64 robots, p_occ ~ U[0.15, 0.45]
-    per world, T_max 512; the reactive policy's 11x11 window."""
+    """`env=train`: the training distribution (docs/spec.md section 5), 64x64, 64 robots, p_occ ~
+    U[0.15, 0.45] per world, T_max 512; the reactive policy's 11x11 window."""
 
     name: ClassVar[str] = "train"
     size: int = 64
@@ -306,8 +308,19 @@ def check_explorable(H: int, W: int, sense_radius: int, what: str) -> None:
         )
 
 
+def check_device(device: str | torch.device) -> None:
+    """ConfigError (one line) unless `device` is usable here, as `resolve_device` says; the CPU is
+    accepted without importing torch (config validation stays light), any other device asks
+    torch."""
+    if isinstance(device, str) and device in ("cpu", "cpu:0"):
+        return
+    resolve_device(device)
+
+
 def resolve_device(device: str | torch.device) -> torch.device:
     """A torch.device, or ConfigError when it is unknown or not available here."""
+    import torch
+
     try:
         dev = torch.device(device)
     except (RuntimeError, TypeError) as err:
@@ -317,3 +330,116 @@ def resolve_device(device: str | torch.device) -> torch.device:
     if dev.type not in ("cpu", "cuda", "mps"):
         raise ConfigError(f"unsupported device {device!r}: use cpu or cuda")
     return dev
+
+
+# ---------------------------------------------------- the observation's channels (observation.py)
+CHANNELS = (
+    "obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited", "dynamic_trail"
+)  # fmt: skip
+
+
+SPEC_CHANNELS = 5  # CHANNELS[:5] are the SPEC's; the rest are opt-in extras
+
+
+EXTRA_CHANNELS = 7  # CHANNELS[:7]: the window with `extras`; CHANNELS[7] needs `dyn_last` too
+
+
+# ----------------------------------------------------------------------- the comm group (comm.py)
+# The `comm` group: CommConfig is `ideal`, LimitedComm below `limited`.
+COMMS = Registry("comm")
+
+
+# stamps and outbox ranks are int16: 3 T_max + 2 must fit
+MAX_STEPS = 10_000
+
+
+@COMMS.register
+@dataclass
+class CommConfig:
+    """The `comm` group: `ideal` (the shared map of docs/spec.md section 1) or `limited` (per-robot
+    maps)."""
+
+    name: str = "ideal"
+    range: int | None = None  # R_c, cells (see range_metric); null: unlimited
+    range_metric: str = "chebyshev"  # chebyshev: max(|dr|, |dc|); hops: BFS steps on the known map
+    delay: int = 0  # steps from send to arrival
+    loss: float = 0.0  # probability that one (sender, receiver) link drops a step's message
+    relay: bool = False  # forward over chains of links within one step
+    bandwidth: int | None = None  # changed cells per message (the rest queued); null: all
+    claim_ttl: int = 20  # steps after which a teammate's last received claim is dropped
+    resync: int = 10  # every `resync` steps a robot queues its whole map again; 0: never
+    backend: str = "auto"  # auto (numba on the CPU), numba, torch
+
+    @property
+    def limited(self) -> bool:
+        return self.name == "limited"
+
+    def validate(self) -> CommConfig:
+        if self.name not in COMMS:
+            raise ConfigError(f"unknown comm {self.name!r}: use {' or '.join(COMMS.names())}")
+        for key in ("range", "delay", "bandwidth", "claim_ttl", "resync"):
+            value = getattr(self, key)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+                raise ConfigError(f"comm.{key} must be an integer, got {value!r}")
+        if isinstance(self.loss, bool) or not isinstance(self.loss, (int, float)):
+            raise ConfigError(f"comm.loss must be a number, got {self.loss!r}")
+        if isinstance(self.loss, float) and not math.isfinite(self.loss):
+            raise ConfigError(f"comm.loss={self.loss} is not a finite number")
+        if self.range is not None:
+            check_range("comm.range", self.range, 0)
+        check_range("comm.delay", self.delay, 0, MAX_STEPS)
+        check_range("comm.loss", self.loss, 0.0, 1.0)
+        if self.bandwidth is not None:
+            check_range("comm.bandwidth", self.bandwidth, 1)
+        check_range("comm.claim_ttl", self.claim_ttl, 0)
+        check_range("comm.resync", self.resync, 0)
+        if not isinstance(self.relay, bool):
+            raise ConfigError(f"comm.relay must be true or false, got {self.relay!r}")
+        if self.range_metric not in ("chebyshev", "hops"):
+            raise ConfigError(f"comm.range_metric must be chebyshev or hops, got {self.range_metric!r}")
+        if self.backend not in ("auto", "numba", "torch"):
+            raise ConfigError(f"comm.backend must be auto, numba or torch, got {self.backend!r}")
+        if not self.limited and self != CommConfig(name=self.name, backend=self.backend):
+            raise ConfigError("comm=ideal has no channel fields: use comm=limited to set them")
+        return self
+
+    def tag(self) -> str:
+        """Short name of the channel for setting names, e.g. `comm-r10-d5-p0.2`."""
+        hops = "h" if self.range_metric == "hops" else ""
+        parts = ["comm", f"r{'inf' if self.range is None else self.range}{hops}", f"d{self.delay}",
+                 f"p{self.loss:g}"]  # fmt: skip
+        if self.relay:
+            parts.append("relay")
+        if self.bandwidth is not None:
+            parts.append(f"bw{self.bandwidth}")
+        if self.claim_ttl != CommConfig.claim_ttl:
+            parts.append(f"ttl{self.claim_ttl}")
+        if self.resync != CommConfig.resync:
+            parts.append(f"sync{self.resync}")
+        return "-".join(parts)
+
+
+@COMMS.register
+@dataclass
+class LimitedComm(CommConfig):
+    """`comm=limited`: per-robot maps over the limited, delayed, lossy channel (the fields)."""
+
+    name: str = "limited"
+
+
+# ------------------------------------- the allocator group: its registry and `nearest` (goals.py)
+# The `allocator` group: `nearest` here, the frontier allocators in vorl_trl.allocation.
+ALLOCATORS = Registry("allocator")
+
+
+@ALLOCATORS.register
+@dataclass
+class NearestAllocatorConfig:
+    """`allocator=nearest`: `NearestFrontierGoals` (Manhattan-nearest frontier)."""
+
+    name: str = "nearest"
+
+    @staticmethod
+    def associated_class() -> type:
+        return load_class("vorl_trl.env.goals.NearestFrontierGoals")
+

@@ -1,5 +1,5 @@
-"""Pure tensor functions of the world's dynamics (SPEC section 1). Batch first, no loops over
-worlds, robots or obstacles."""
+"""Pure tensor functions of the world's dynamics (docs/spec.md section 1). Batch first, no loops
+over worlds, robots or obstacles."""
 
 from __future__ import annotations
 

@@ -2,16 +2,25 @@
 
 from __future__ import annotations
 
+from collections import deque
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from vorl_trl.env import action_mask
+from vorl_trl.env.action_mask import LiveMaskCategorical
 from vorl_trl.env.config import EnvConfig, RewardConfig, resolve_device
 from vorl_trl.env.goals import GoalProvider, NearestFrontierGoals
 from vorl_trl.env.observation import EXTRA_CHANNELS, SPEC_CHANNELS
+from vorl_trl.env.render import draw_frames
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
+
+MASK_KEY = ("agents", "action_mask")
+TRAIL = 4  # previous cells of each robot that render() shows
+action_mask.install()  # feasible rand_action under SerialEnv / ParallelEnv too
 
 
 class ExplorationEnv(EnvBase):
@@ -25,8 +34,10 @@ class ExplorationEnv(EnvBase):
     per robot [B, N, 1] under ("agents", ...) (TorchRL's multi-agent convention, as VMAS and
     PettingZoo give them: GAE and the losses read one flag per reward).
 
-    The action mask is also the mask of the `Categorical` action spec, updated at every reset
-    and step, so `env.rand_action()` and `ActionMask` draw feasible moves only. `group_map`:
+    The action mask is also the mask of the action spec (`LiveMaskCategorical`), updated at
+    every reset and step and shared with the spec's copies, so `env.rand_action()`, a
+    `TransformedEnv`'s and a collector's `policy=None` draw feasible moves only; under `SerialEnv`
+    / `ParallelEnv`, `rand_action(td)` draws from the mask in `td` (env/action_mask.py). `group_map`:
     {"agents": ["robot_0", ...]}, one group of N robots sharing the policy.
     """
 
@@ -59,7 +70,35 @@ class ExplorationEnv(EnvBase):
         self.goal_provider = goal_provider or NearestFrontierGoals(cfg.reassign_every)
         self.group_map = {"agents": [f"robot_{i}" for i in range(self.world.N)]}
         self.reset_redraws = reset_redraws
+        self._collision: torch.Tensor | None = None  # [B, N] of the last step, for render()
+        self._trail: deque[torch.Tensor] | None = None  # kept once render() was called
         self._make_specs()
+
+    @property
+    def n_agents(self) -> int:
+        """Robots per world (N)."""
+        return self.world.N
+
+    def render(
+        self, mode: str = "rgb_array", cell: int | None = None, title: str | None = None
+    ) -> torch.Tensor:
+        """One RGB frame per world, uint8 [B, h, w, 3] on the CPU (env/render.py: the true world
+        and the shared map, robots with ids, goals, short trails, collisions, a legend). Only
+        `mode="rgb_array"`. `cell`: pixels per grid cell (default: panels about 400 px wide);
+        `title`: the header's first line (default: the world's size, N and D). The trails start
+        at the first call. For TorchRL's `PixelRenderTransform` / `VideoRecorder`."""
+        if mode != "rgb_array":
+            raise ValueError(f"render: mode {mode!r} is not supported; use mode='rgb_array'")
+        w = self.world
+        if self._trail is None:
+            self._trail = deque(maxlen=TRAIL)
+        trails = torch.stack(list(self._trail), 1) if self._trail else None  # [B, K, N, 2]
+        if title is None:
+            title = f"{w.H}x{w.W}, N = {w.N}, D = {w.D}"
+        return draw_frames(
+            w.static, w.known, w.robot_pos, w.dyn_pos, w.goals, collisions=self._collision,
+            trails=trails, t=w.t, title=title, cell=cell,
+        )  # fmt: skip
 
     @property
     def channels(self) -> int:
@@ -85,7 +124,12 @@ class ExplorationEnv(EnvBase):
         self.observation_spec = Composite(agents=agents, shape=(B,))
         mask = torch.ones(B, N, 5, dtype=torch.bool, device=self.device)
         self.action_spec = Composite(
-            agents=Composite(action=Categorical(5, shape=(B, N), mask=mask), shape=(B, N)),
+            agents=Composite(
+                action=LiveMaskCategorical(
+                    5, shape=(B, N), device=self.device, mask=mask, mask_key=MASK_KEY, live=True
+                ),
+                shape=(B, N),
+            ),
             shape=(B,),
         )
         self.reward_spec = Composite(
@@ -140,6 +184,11 @@ class ExplorationEnv(EnvBase):
             # robots share their world's episode: any robot's reset resets its world
             mask = tensordict.get(("agents", "_reset")).reshape(w.B, -1).any(1).to(self.device)
         mask = torch.ones(w.B, dtype=torch.bool, device=self.device) if mask is None else mask
+        if self._trail is not None:  # a new episode starts without a trail
+            for cells in self._trail:
+                cells[mask] = -1
+        if self._collision is not None:
+            self._collision = self._collision & ~mask.unsqueeze(1)
         w.reset(mask)
         # A world explored at t = 0 (a tiny free component) would start done, which TorchRL
         # rejects: draw that world's next episode instead (bounded; deterministic per world).
@@ -156,7 +205,10 @@ class ExplorationEnv(EnvBase):
         actions = tensordict.get(("agents", "action"))
         fidelity = tensordict.get(("agents", "fidelity"), None)
         active = ~w.done
+        if self._trail is not None:
+            self._trail.append(w.robot_pos.clone())  # [B, N, 2], before the step
         info = w.step(actions)
+        self._collision = info.collision
         reward = shaped_reward(self.cfg.reward, info.reached, info.moved, info.collision, info.new_cells)
         reward = reward * active.unsqueeze(1)
         self.goal_provider.update(w, fidelity)

@@ -2,24 +2,19 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
+from vorl_trl.env.config import ALLOCATORS, NearestAllocatorConfig  # noqa: F401 - re-exported
 from vorl_trl.env.dynamics import gather_cells
 from vorl_trl.env.kernels import due_kernel, nearest_frontier_kernel
 from vorl_trl.env.world import World
-from vorl_trl.registry import Registry
 
 NO_GOAL = -1
 _NOT_GIVEN = torch.zeros(1, 0, dtype=torch.bool)  # due_kernel: staleness from the frontier
 
-# The `allocator` group: `nearest` here, the frontier allocators in vorl_trl.allocation.
-ALLOCATORS = Registry("allocator")
-
 
 class GoalProvider:
-    """Owns the reassignment schedule of SPEC section 3; subclasses choose the goals.
+    """Owns the reassignment schedule of docs/spec.md section 3; subclasses choose the goals.
 
     A robot is reassigned every `reassign_every` steps, and at once when it has no goal, stands on
     its goal, or its goal stopped being a frontier. `fidelity` [B, N] (the executor's p_{i,t}, 1
@@ -69,18 +64,6 @@ class GoalProvider:
     def assign(self, world: World, need: torch.Tensor, fidelity: torch.Tensor) -> torch.Tensor:
         """Goals [B, N, 2] for the robots where need [B, N] is True ((-1, -1) when none)."""
         raise NotImplementedError
-
-
-@ALLOCATORS.register
-@dataclass
-class NearestAllocatorConfig:
-    """`allocator=nearest`: `NearestFrontierGoals` (Manhattan-nearest frontier)."""
-
-    name: str = "nearest"
-
-    @staticmethod
-    def associated_class() -> type:
-        return NearestFrontierGoals
 
 
 class NearestFrontierGoals(GoalProvider):

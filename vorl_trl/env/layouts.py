@@ -1,16 +1,17 @@
-"""Built-in map layouts and the component filling every map goes through (SPEC section 1).
+"""Built-in map layouts and the component filling every map goes through (docs/spec.md section 1).
 NumPy, one [H, W] bool map at a time (True = obstacle); imports nothing of the package."""
 
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
-_FOUR = ndimage.generate_binary_structure(2, 1)
+_FOUR = np.array([[False, True, False], [True, True, True], [False, True, False]])  # 4-connected
 
 
 def fill_components(obstacle: np.ndarray) -> np.ndarray:
     """Make every free cell outside the largest 4-connected free component an obstacle. [H, W] bool."""
+    from scipy import ndimage  # here: importing the configs stays light
+
     labels, n = ndimage.label(~obstacle, structure=_FOUR)
     if n <= 1:
         return obstacle.copy()

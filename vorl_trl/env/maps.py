@@ -1,4 +1,5 @@
-"""Static maps and start positions (SPEC section 1). NumPy, one world at a time: reset only."""
+"""Static maps and start positions (docs/spec.md section 1). NumPy, one world at a time: reset
+only."""
 
 from __future__ import annotations
 
@@ -53,7 +54,9 @@ def read_movingai(path: str | Path) -> np.ndarray:
             f"malformed map file {path}: needs 'height N', 'width N' (N >= 1) and 'map' lines"
         )
     rows = [ln.rstrip("\n\r") for ln in lines[i + 1 :]]
-    while rows and not rows[-1].strip():  # trailing blank lines
+    while len(rows) > H and not rows[-1].strip():  # blank lines after the map's rows
+        rows.pop()
+    while rows and not rows[-1]:  # empty lines at the end (a row of spaces is a row, said below)
         rows.pop()
     if len(rows) != H:
         raise ConfigError(
@@ -61,6 +64,11 @@ def read_movingai(path: str | Path) -> np.ndarray:
         )
     grid = np.zeros((H, W), dtype=bool)
     for r, row in enumerate(rows):
+        if not row.strip():
+            raise ConfigError(
+                f"malformed map file {path}: row {r} is blank ({'empty' if not row else 'only whitespace'}); "
+                f"each of the {H} rows after 'map' needs {W} cells of . G S @ O T W"
+            )
         if len(row) != W:
             raise ConfigError(
                 f"malformed map file {path}: row {r} has {len(row)} cells, the header says width {W}"
@@ -88,16 +96,48 @@ def _keep_largest(grid: np.ndarray, components: str, what: str) -> np.ndarray:
     return fill_components(grid)
 
 
+def check_explorable_map(grid: np.ndarray, cfg: EnvConfig, what: str) -> None:
+    """ConfigError for a fixed map that leaves nothing to explore: its free cells do not hold
+    the robots and obstacles with a cell to spare, or every robot sees all of them (and their
+    neighbours) from any start cell at `sense_radius`, so every episode would end at reset
+    with SR 1 and EL 0."""
+    free = ~grid
+    n = int(free.sum())
+    N, D = cfg.robots, cfg.dynamic_obstacles
+    if n <= N + D:
+        raise ConfigError(
+            f"{what}: its {n} free cells hold env.robots={N} + env.dynamic_obstacles={D} with no "
+            "cell left to explore"
+        )
+    r = cfg.sense_radius
+    for axis, size in ((0, grid.shape[0]), (1, grid.shape[1])):
+        used = np.flatnonzero(free.any(axis=1 - axis))
+        a, b = int(used[0]), int(used[-1])
+        lo, hi = max(a - 1, 0), min(b + 1, size - 1)
+        if hi - a > r or b - lo > r:
+            return
+    raise ConfigError(
+        f"{what}: its {n} free cells are seen whole from any of them at env.sense_radius={r}: "
+        "no frontier to explore (every episode would end at reset)"
+    )
+
+
 def map_with_info(cfg: EnvConfig) -> tuple[np.ndarray | None, int]:
-    """(the map shared by every world, or None for random maps; free cells it closed)."""
+    """(the map shared by every world, or None for random maps; free cells it closed).
+    ConfigError for a map with nothing to explore (`check_explorable_map`)."""
     if cfg.map is None:
         return None, 0
     if cfg.map in LAYOUTS:
         raw = LAYOUTS[cfg.map](cfg.H, cfg.W)
-        return fill_components(raw), closed_cells(raw)
-    raw = read_movingai(cfg.map)
-    closed = closed_cells(raw)
-    return _keep_largest(raw, cfg.map_components, f"map file {cfg.map}"), closed
+        grid, closed = fill_components(raw), closed_cells(raw)
+        what = f"env.map={cfg.map}"
+    else:
+        raw = read_movingai(cfg.map)
+        closed = closed_cells(raw)
+        what = f"map file {cfg.map}"
+        grid = _keep_largest(raw, cfg.map_components, what)
+    check_explorable_map(grid, cfg, what)
+    return grid, closed
 
 
 def fixed_map(cfg: EnvConfig) -> np.ndarray | None:

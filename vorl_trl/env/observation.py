@@ -1,19 +1,14 @@
-"""Egocentric local observation of SPEC section 5, batched over worlds and robots."""
+"""Egocentric local observation of docs/spec.md section 5, batched over worlds and robots."""
 
 from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
 
+from vorl_trl.env.config import CHANNELS, EXTRA_CHANNELS, SPEC_CHANNELS  # noqa: F401 - re-exported
 from vorl_trl.env.dynamics import OCCUPIED, UNKNOWN, action_mask, flat_index, member, window_cells
 from vorl_trl.env.kernels import observation_kernel
 from vorl_trl.env.threads import kernel_threads
-
-CHANNELS = (
-    "obstacle", "dynamic", "robots", "unknown", "goal", "goal_distance", "visited", "dynamic_trail"
-)  # fmt: skip
-SPEC_CHANNELS = 5  # CHANNELS[:5] are the SPEC's; the rest are opt-in extras
-EXTRA_CHANNELS = 7  # CHANNELS[:7]: the window with `extras`; CHANNELS[7] needs `dyn_last` too
 
 
 def local_observation(

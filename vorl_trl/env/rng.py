@@ -1,9 +1,9 @@
 """Counter-based randomness keyed by (seed, world, episode, step, ...).
 
-A world's random draws must not depend on the batch it sits in (SPEC section 6), so the dynamics
-never consume a shared stream: each draw is a hash of its key. The hash is murmur3's 32-bit
-finaliser chained over the key words, computed in int64 with the low 32 bits kept, so it is the
-same on every device.
+A world's random draws must not depend on the batch it sits in (docs/spec.md section 6), so the
+dynamics never consume a shared stream: each draw is a hash of its key. The hash is murmur3's 32-bit
+finaliser chained over the key words, computed in int64 with the low 32 bits kept, so it is the same
+on every device.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The batched exploration world: B worlds x N robots as tensors (SPEC sections 1 and 2)."""
+"""The batched exploration world: B worlds x N robots as tensors (docs/spec.md sections 1 and 2)."""
 
 from __future__ import annotations
 
@@ -387,7 +387,7 @@ class World:
         )
         self._update_counts()
 
-        # Episode bookkeeping and metrics (SPEC section 2).
+        # Episode bookkeeping and metrics (docs/spec.md section 2).
         self.t = self.t + active.long()
         self.collisions += collision.sum(1)
         self.blocked += blocked.sum(1)
@@ -404,7 +404,7 @@ class World:
 
     # ------------------------------------------------------------------ metrics
     def episode_metrics(self) -> dict[str, torch.Tensor]:
-        """Per-world metrics of SPEC section 2 so far ([B] tensors)."""
+        """Per-world metrics of docs/spec.md section 2 so far ([B] tensors)."""
         kappa = self.visited.sum(1)  # [B, HW]: robots that stood on each cell
         overlap = (kappa >= 2).sum(1).float() / (kappa >= 1).sum(1).clamp_min(1).float()
         el_all = torch.where(self.success, self.t, torch.full_like(self.t, self.T))

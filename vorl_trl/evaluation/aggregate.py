@@ -1,4 +1,4 @@
-"""Per-episode metrics of SPEC section 2, their aggregates, and the run's output files.
+"""Per-episode metrics of docs/spec.md section 2, their aggregates, and the run's output files.
 
 Per episode (one world of the batch):
 
@@ -86,8 +86,10 @@ class Setting:
     device: str
 
 
-def episode_metrics(result: RolloutResult) -> list[dict[str, Any]]:
-    """One JSON-ready dict per episode (see the module docstring)."""
+def episode_metrics(result: RolloutResult, first: int = 0) -> list[dict[str, Any]]:
+    """One JSON-ready dict per episode (see the module docstring); `episode` is the world's
+    index in the seed's stream (`first` + its place in the batch: a setting split into parts
+    with `world_offset` numbers its episodes on)."""
     m = result.metrics
     out = []
     for b, T in enumerate(result.steps.tolist()):
@@ -95,7 +97,7 @@ def episode_metrics(result: RolloutResult) -> list[dict[str, Any]]:
         robot_steps = int(result.robot_steps[b])
         out.append(
             {
-                "episode": b,
+                "episode": first + b,
                 "success": success,
                 "t_star": int(m["t_star"][b]) if success else None,
                 "el_all": int(m["el_all"][b]),

@@ -5,8 +5,9 @@ nothing here imports Hydra: the CLI turns its DictConfig into an `EvalConfig` wi
 `OmegaConf.to_object` and the evaluation code only ever sees these objects.
 
 An option of the `executor` or `allocator` group is a config dataclass registered in
-`EXECUTORS` (`vorl_trl.execution.base`) or `ALLOCATORS` (`vorl_trl.env.goals`): its `name` is
-the registry key and its `associated_class()` the class built from it (`vorl_trl.registry`).
+`EXECUTORS` (`vorl_trl.execution.config`) or `ALLOCATORS` (`vorl_trl.env.config`): its `name`
+is the registry key and its `associated_class()` the class built from it (`vorl_trl.registry`).
+Nothing here imports torch: the commands validate a config before they load the heavy parts.
 """
 
 from __future__ import annotations
@@ -15,22 +16,24 @@ import pickle
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-import vorl_trl.allocation  # noqa: F401 - registers the allocators that `executor`/`allocator` name
-import vorl_trl.execution  # noqa: F401 - registers the executors
-from vorl_trl.allocation.allocators import CoupledAllocatorConfig
-from vorl_trl.env.comm import CommConfig
+from vorl_trl.allocation.config import CoupledAllocatorConfig  # and every allocator's config
 from vorl_trl.env.config import (
+    CommConfig,
     EnvConfig,
+    check_device,
     check_finite,
     check_range,
     check_seed,
-    resolve_device,
 )
 from vorl_trl.errors import ConfigError
-from vorl_trl.execution.base import EXECUTORS
-from vorl_trl.execution.gate import GATES, GateConfig, check_gate_config, gate_presets
-from vorl_trl.execution.hybrid import HybridExecutorConfig
-from vorl_trl.execution.policy import policy_stale_marks
+from vorl_trl.execution.config import (  # and every executor's config
+    EXECUTORS,
+    GATES,
+    GateConfig,
+    HybridExecutorConfig,
+    check_gate_config,
+    gate_presets,
+)
 from vorl_trl.seeds import EVAL_SEED
 
 # Ranges of the executor / allocator options' numeric fields, by field name (every float field
@@ -119,11 +122,11 @@ class EvalConfig:
 
     World k of the setting is world `world_offset` + k of `World(env, batch_size=runs, seed=seed)`,
     so two methods evaluated with the same `seed` see the same worlds, starts and obstacle draws
-    (SPEC 6), and a setting's runs can be split into parts (`runs=60 world_offset=40` gives worlds
-    40..99 of `runs=100`, episode for episode).
-    `record` episodes (the first ones) are saved as SPEC 7 records, `animate` of them also as
-    GIFs (animate implies record >= animate); `tensorboard` adds eval/ scalars to the run dir;
-    `experiment` expands the run into several settings (see ExperimentConfig).
+    (docs/spec.md section 6), and a setting's runs can be split into parts (`runs=60
+    world_offset=40` gives worlds 40..99 of `runs=100`, episode for episode). `record` episodes (the
+    first ones) are saved as docs/spec.md section 7 records, `animate` of them also as GIFs (animate
+    implies record >= animate); `tensorboard` adds eval/ scalars to the run dir; `experiment`
+    expands the run into several settings (see ExperimentConfig).
     """
 
     runs: int = 100
@@ -137,17 +140,20 @@ class EvalConfig:
     # a run dir to continue (`vorl-eval ... resume=DIR`): settings already done there are kept
     resume: str | None = None
     overwrite: bool = False  # allow a run dir that holds results (they are replaced)
+    # with resume=: fields that may differ from the earlier run's config.yaml although they change
+    # its results (e.g. [env.max_steps]); recorded in the run dir's history.jsonl
+    resume_allow: list[str] = field(default_factory=list)
     env: EnvConfig = field(default_factory=EnvConfig)
     # None in the schema (an untyped node, so that Hydra can merge any option's dataclass into
     # it; a dataclass default would pin the node to that class), the defaults when built in Python.
     executor: Any = None
     allocator: Any = None
     gate: GateConfig = field(default_factory=lambda: GateConfig(name="auto"))  # typed by the base: any preset merges
-    # the robots' communication (comm=ideal: the shared map of SPEC 1; comm=limited: per-robot
-    # maps and a channel, vorl_trl.env.comm)
+    # the robots' communication (comm=ideal: the shared map of docs/spec.md section 1; comm=limited:
+    # per-robot maps and a channel, vorl_trl.env.comm)
     comm: CommConfig = field(default_factory=CommConfig)
     # comm=limited: also record each robot's map (`robot_known` [T+1, N, H, W] int8) in the
-    # SPEC 7 records (large)
+    # docs/spec.md section 7 records (large)
     record_robot_maps: bool = False
     experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
@@ -171,7 +177,7 @@ class EvalConfig:
         self.record = max(self.record, min(self.animate, self.runs))
         check_seed(self.seed)
         self.env.validate()
-        resolve_device(self.device)
+        check_device(self.device)
         for group in ("executor", "allocator"):
             option = getattr(self, group)
             if not isinstance(getattr(option, "name", None), str) or not option.name:
@@ -207,12 +213,16 @@ class EvalConfig:
         return out
 
     def _resolve_gate(self) -> None:
-        """`auto` -> warm_static (the frozen gate of every main comparison, SPEC 6) for a gated
-        executor, none otherwise; a gate on an executor without one is an invalid combination."""
-        cls = EXECUTORS.cls(self.executor.name) if self.executor.name in EXECUTORS else None
+        """`auto` -> warm_static (the frozen gate of every main comparison, docs/spec.md section 6)
+        for a gated executor, none otherwise; a gate on an executor without one is an invalid
+        combination."""
+        # the executor's class attributes, as its config states them (no class is imported)
+        cls = EXECUTORS.config(self.executor.name) if self.executor.name in EXECUTORS else None
         if self.env.stale_marks == "auto" and cls is not None:  # the executor's own reading
             reading = getattr(cls, "stale_marks", "passable")
             if reading == "policy":  # as the executor's reactive policy reads them
+                from vorl_trl.execution.policy import policy_stale_marks
+
                 try:
                     reading = policy_stale_marks(getattr(self.executor, "checkpoint", None))
                 except (OSError, EOFError, ValueError, KeyError, RuntimeError, pickle.UnpicklingError):

@@ -11,22 +11,23 @@ settings that are the same), evaluates them in order, and writes into the run di
 - `settings/<setting>.json`, written atomically as each setting finishes: its row, metrics entry,
   records and config, so that `resume=True` (`vorl-eval ... resume=DIR`) keeps the settings
   already done exactly as they were written and runs only the rest;
-- `experiment.json` (the experiment and each setting's labels, overrides and paper keys), from
-  which `tables.py` and `plots.py` build `table.md`, `table.tex` and the PNG plots;
+- `experiment.json` (the experiment and each setting's labels, overrides, paper keys and the
+  checkpoint files its methods loaded, with their SHA-256), from which `tables.py` and
+  `plots.py` build `table.md`, `table.tex` and the PNG plots;
+- `environment.json` (versions, git commit, machine, start time: `provenance.py`);
 - `episodes/<setting>/episode_<k>.npz` (record=K) and `.gif` (animate=K);
 - `tensorboard/<setting>/` event files with eval/<metric> scalars (tensorboard=true).
 """
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import shutil
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -37,6 +38,7 @@ from vorl_trl.errors import ConfigError
 from vorl_trl.evaluation import files
 from vorl_trl.evaluation.aggregate import Setting, coverage_matrix, write_json, write_results_csv
 from vorl_trl.evaluation.config import EvalConfig, ExperimentConfig
+from vorl_trl.evaluation.provenance import asset_records, write_environment
 from vorl_trl.evaluation.runner import (
     SettingOutput,
     check,
@@ -45,140 +47,20 @@ from vorl_trl.evaluation.runner import (
     write_run,
     write_version,
 )
+from vorl_trl.evaluation.settings import (  # noqa: F401 - re-exported
+    EXPERIMENT_FILE,
+    PARTIAL_RESULTS,
+    PLOT_KINDS,
+    SETTINGS_DIR,
+    SettingSpec,
+    apply_scale,
+    check_experiment,
+    expand,
+    selection,
+)
 
-PLOT_KINDS = ("bars", "curves", "coverage")
-EXPERIMENT_FILE = "experiment.json"
-PARTIAL_RESULTS = "results.partial.csv"
-SETTINGS_DIR = "settings"
 # fields of a setting's config that do not change its results (a resumed setting may differ there)
-_NOT_RESULTS = ("progress", "resume", "overwrite", "tensorboard", "animate")
-
-
-@dataclass
-class SettingSpec:
-    """One setting of an experiment: a level of every axis."""
-
-    labels: dict[str, str] = field(default_factory=dict)  # axis -> level label
-    values: dict[str, float | None] = field(default_factory=dict)  # axis -> level value
-    paper: dict[str, str] = field(default_factory=dict)  # reference CSV column -> value
-    overrides: list[str] = field(default_factory=list)  # Hydra overrides, axis order
-
-    def describe(self) -> str:
-        return ", ".join(f"{axis}={label}" for axis, label in self.labels.items())
-
-    def where(self, err: BaseException) -> str:
-        """`err`'s message prefixed with the setting (when there are axes)."""
-        return f"{self.describe()}: {err}" if self.labels else str(err)
-
-
-def expand(exp: ExperimentConfig) -> list[SettingSpec]:
-    """The product of the axes, in axis order (the last axis varies fastest), restricted to
-    `exp.select`; one empty spec when there are no axes."""
-    axes = [(axis.name, axis.levels) for axis in exp.axes]
-    specs = []
-    for combo in itertools.product(*(levels for _, levels in axes)):
-        spec = SettingSpec()
-        for (axis, _), level in zip(axes, combo, strict=True):
-            spec.labels[axis] = level.label
-            spec.values[axis] = level.value
-            spec.paper.update({str(k): str(v) for k, v in level.paper.items()})
-            spec.overrides.extend(level.overrides)
-        specs.append(spec)
-    keep = selection(exp)
-    return [s for s in specs if all(s.labels[a] in labels for a, labels in keep.items())]
-
-
-def selection(exp: ExperimentConfig) -> dict[str, set[str]]:
-    """axis -> the levels `exp.select` keeps on it (axes without a selected level are absent);
-    ConfigError for an entry that names no level."""
-    keep: dict[str, set[str]] = {}
-    for entry in exp.select:
-        axis_name, _, label = entry.partition("=")
-        found = False
-        for axis in exp.axes:
-            labels = [lv.label for lv in axis.levels]
-            if (label and axis.name == axis_name and label in labels) or entry in labels:
-                keep.setdefault(axis.name, set()).add(
-                    label if label and axis.name == axis_name else entry
-                )
-                found = True
-        if not found:
-            every = "; ".join(
-                f"{a.name}: {', '.join(lv.label for lv in a.levels)}" for a in exp.axes
-            )
-            raise ConfigError(f"experiment.select: {entry!r} is no level of an axis ({every})")
-    return keep
-
-
-def check_experiment(exp: ExperimentConfig) -> None:
-    """ConfigError (one line) on a field of the experiment that cannot work."""
-    from vorl_trl.evaluation.tables import METRICS, load_reference
-
-    if not exp.scale > 0:
-        raise ConfigError(f"experiment.scale must be > 0, got {exp.scale}")
-    axes = {axis.name: axis.levels for axis in exp.axes}
-    if len(axes) != len(exp.axes):
-        raise ConfigError(f"experiment axes repeat a name: {[a.name for a in exp.axes]}")
-    for axis, levels in axes.items():
-        if not levels:
-            raise ConfigError(f"experiment axis {axis!r} has no levels")
-        labels = [lv.label for lv in levels]
-        if len(set(labels)) != len(labels):
-            raise ConfigError(f"experiment axis {axis!r} repeats a label: {labels}")
-    selection(exp)
-    if exp.spread not in ("std", "ci95"):
-        raise ConfigError(f"experiment.spread must be std or ci95, got {exp.spread!r}")
-    unknown = [m for m in exp.metrics if m not in METRICS]
-    for plot in exp.plots:
-        unknown += [m for m in plot.metrics if m not in METRICS]
-        if plot.kind not in PLOT_KINDS:
-            raise ConfigError(
-                f"plot {plot.name!r}: kind must be one of {PLOT_KINDS}, got {plot.kind!r}"
-            )
-        if plot.band not in ("ci95", "std"):
-            raise ConfigError(f"plot {plot.name!r}: band must be ci95 or std, got {plot.band!r}")
-        for role in ("x", "series", "facet"):
-            axis = getattr(plot, role)
-            if axis is not None and axis not in axes:
-                raise ConfigError(
-                    f"plot {plot.name!r}: {role}={axis!r} is not an axis; axes: {', '.join(axes)}"
-                )
-        if plot.kind == "curves":
-            if plot.x is None:
-                raise ConfigError(
-                    f"plot {plot.name!r}: a curves plot needs x (an axis with values)"
-                )
-            if any(lv.value is None for lv in axes[plot.x]):
-                raise ConfigError(
-                    f"plot {plot.name!r}: every level of axis {plot.x!r} needs a value"
-                )
-    if unknown:
-        raise ConfigError(f"unknown metric {unknown[0]!r}; metrics: {', '.join(METRICS)}")
-    if exp.reference is not None:
-        reference = load_reference(exp.reference)  # ConfigError when missing
-        columns = set(reference[0]) if reference else set()
-        for spec in expand(exp):
-            missing = sorted(set(spec.paper) - columns)
-            if missing:
-                raise ConfigError(
-                    f"{spec.describe()}: paper key {missing[0]!r} is not a column of {exp.reference}"
-                )
-
-
-def apply_scale(cfg: EvalConfig, scale: float) -> EvalConfig:
-    """Shrink (or grow) the world of `cfg` in place: map sides x scale (at least 8), dynamic
-    obstacles x scale^2 rounded up (the same density per cell); robots and T_max rule unchanged
-    (T_max follows the new size unless env.max_steps is set)."""
-    if scale == 1.0:
-        return cfg
-    env = cfg.env
-    for name in ("size", "height", "width"):
-        value = getattr(env, name)
-        if value is not None:
-            setattr(env, name, max(8, round(value * scale)))
-    if env.dynamic_obstacles > 0:
-        env.dynamic_obstacles = max(1, math.ceil(env.dynamic_obstacles * scale * scale - 1e-9))
-    return cfg
+_NOT_RESULTS = ("progress", "resume", "overwrite", "tensorboard", "animate", "resume_allow")
 
 
 def setting_name(cfg: EvalConfig) -> str:
@@ -197,13 +79,18 @@ def preflight(
     specs: list[SettingSpec], cfgs: list[EvalConfig]
 ) -> tuple[list[str], list[tuple[Any, Any]]]:
     """Check every setting before any rollout (validation, executor and allocator built, so a
-    missing checkpoint fails now); the settings' names and their (executor, allocator).
-    ConfigError naming the setting."""
+    missing checkpoint fails now); the settings' names and their (executor, allocator). Each
+    spec's `assets` records the checkpoint files its components read. ConfigError naming the
+    setting."""
+    from vorl_trl.integrity import watch_loads
+
     names: dict[str, SettingSpec] = {}
     built = []
     for spec, cfg in zip(specs, cfgs, strict=True):
         try:
-            built.append(check(cfg))
+            with watch_loads() as loaded:
+                built.append(check(cfg))
+            spec.assets = asset_records(loaded)
             name = setting_name(cfg)
         except ConfigError as err:
             raise ConfigError(spec.where(err)) from err
@@ -240,12 +127,14 @@ def run_experiment(
         check_experiment(exp)
     names, built = checked if checked is not None else preflight(specs, cfgs)
     first = cfgs[0]
-    done = _load_done(out_dir, names, cfgs) if resume else {}
+    # resume_allow=: a setting whose config the allowed changes touch is run again, not kept
+    done = _load_done(out_dir, names, cfgs, rerun_changed=bool(first.resume_allow)) if resume else {}
     for stale in ("results.csv", "metrics.json", PARTIAL_RESULTS):  # of an earlier run here
         (out_dir / stale).unlink(missing_ok=True)
     if not resume:
         shutil.rmtree(out_dir / SETTINGS_DIR, ignore_errors=True)
     write_version(out_dir)
+    write_environment(out_dir, keep=resume)
     if exp.name is not None:
         write_experiment_json(out_dir, exp, specs, names)
     for name, text in zip(names, configs or [], strict=False):
@@ -352,9 +241,12 @@ def _save_setting(out_dir: Path, out: SettingOutput, cfg: EvalConfig) -> Path:
     return files.atomic_write(out_dir / SETTINGS_DIR / f"{out.setting.setting}.json", _to_json(doc))
 
 
-def _load_done(out_dir: Path, names: list[str], cfgs: list[EvalConfig]) -> dict[str, SettingOutput]:
+def _load_done(
+    out_dir: Path, names: list[str], cfgs: list[EvalConfig], rerun_changed: bool = False
+) -> dict[str, SettingOutput]:
     """The settings an earlier run of `out_dir` finished, by name; ConfigError for one whose
-    config differs from this run's or whose file cannot be read."""
+    config differs from this run's (left out, to be run again, with `rerun_changed`) or whose
+    file cannot be read."""
     done = {}
     for name, cfg in zip(names, cfgs, strict=True):
         path = out_dir / SETTINGS_DIR / f"{name}.json"
@@ -368,6 +260,8 @@ def _load_done(out_dir: Path, names: list[str], cfgs: list[EvalConfig]) -> dict[
             raise ConfigError(f"resume: {path} cannot be read ({type(err).__name__}); "
                               "overwrite=true starts the run afresh") from None  # fmt: skip
         if doc["config"] != _identity(cfg):
+            if rerun_changed:
+                continue
             raise ConfigError(
                 f"resume: setting {name} was run with another config in {out_dir}; give the "
                 "command line of that run, or overwrite=true to start afresh"

@@ -131,11 +131,19 @@ def mean_ci(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, stats.t.ppf(0.975, n - 1) * x.std(0, ddof=1) / math.sqrt(n)
 
 
+def coverage_band(s: RunSetting) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and 95 % CI over t of a setting's normalised new coverage: from its episodes, or
+    the band it carries (a published result keeps the band, not the episodes' curves)."""
+    if s.coverage is not None:
+        return np.asarray(s.coverage[0], dtype=float), np.asarray(s.coverage[1], dtype=float)
+    return mean_ci(new_coverage(s.episodes))
+
+
 def plot_coverage(plot: dict, exp: dict, settings: list[RunSetting], path: Path) -> Path:
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     for j, s in enumerate(settings):
-        mean, ci = mean_ci(new_coverage(s.episodes))
+        mean, ci = coverage_band(s)
         t = np.arange(mean.size)
         ax.plot(t, mean, color=f"C{j % 10}", label=_label(s, exp, plot["series"]))
         ax.fill_between(t, mean - ci, mean + ci, color=f"C{j % 10}", alpha=0.2, linewidth=0)

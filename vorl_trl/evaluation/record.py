@@ -1,4 +1,5 @@
-"""Episode records of SPEC section 7: one compressed `.npz` per episode, the contract for checks.
+"""Episode records of docs/spec.md section 7: one compressed `.npz` per episode, the contract for
+checks.
 
 | key | shape, dtype |
 | --- | --- |
@@ -37,7 +38,7 @@ RECORD_SPEC: dict[str, tuple[type, tuple[str, ...]]] = {
 }
 
 # Optional arrays, checked when present: each robot's map M^i_t (comm=limited with
-# record_robot_maps=true; `known` stays the union, the shared map of SPEC 1).
+# record_robot_maps=true; `known` stays the union, the shared map of docs/spec.md section 1).
 OPTIONAL_RECORD: dict[str, tuple[type, tuple[str, ...]]] = {
     "robot_known": (np.int8, ("T1", "N", "H", "W")),
 }
@@ -61,8 +62,8 @@ def episode_path(out_dir: str | Path, setting: str, k: int) -> Path:
 
 
 def check_record(arrays: dict[str, np.ndarray]) -> dict[str, int]:
-    """Raise ValueError unless `arrays` has exactly the SPEC 7 array keys, dtypes and consistent
-    shapes; returns the sizes {T, N, D, H, W}."""
+    """Raise ValueError unless `arrays` has exactly the docs/spec.md section 7 array keys, dtypes
+    and consistent shapes; returns the sizes {T, N, D, H, W}."""
     missing = sorted(set(RECORD_SPEC) - set(arrays))
     if missing:
         raise ValueError(f"episode record lacks {missing}")
@@ -104,8 +105,8 @@ def write_episode(path: str | Path, arrays: dict[str, np.ndarray], metrics: dict
 
 
 def read_episode(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """(arrays, metrics) of a record; the arrays are checked against SPEC 7. ValueError (one
-    line) for a file that is no record."""
+    """(arrays, metrics) of a record; the arrays are checked against docs/spec.md section 7.
+    ValueError (one line) for a file that is no record."""
     try:
         data = np.load(path, allow_pickle=False)
     except (ValueError, EOFError, OSError, zipfile.BadZipFile) as err:

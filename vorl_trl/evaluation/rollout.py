@@ -28,7 +28,7 @@ from vorl_trl.env.world import World
 from vorl_trl.execution.base import PLANNER, RECOVERY, Executor
 from vorl_trl.execution.loop import advance, decide
 
-# Per-step arrays of an episode record and their dtypes (SPEC section 7).
+# Per-step arrays of an episode record and their dtypes (docs/spec.md section 7).
 _STATE_KEYS = {"robot_pos": np.int16, "dynamic_pos": np.int16, "known": np.int8, "goals": np.int16}
 _STEP_KEYS = {"actions": np.int8, "branch": np.int8, "collisions": np.bool_}
 
@@ -49,7 +49,8 @@ class RolloutResult:
     wall_s: float  # seconds of the whole rollout, start-up of the loop included
     device: str
     robots: int  # N
-    records: list[dict[str, np.ndarray]] = field(default_factory=list)  # SPEC 7 arrays, first K
+    # docs/spec.md section 7 arrays of the first K episodes
+    records: list[dict[str, np.ndarray]] = field(default_factory=list)
     # further per-episode metrics [B] (comm=limited: the channel's counts; executor=icbs: its calls)
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -161,7 +162,8 @@ def rollout(
 def _records(
     world: World, states: list[dict], step_logs: list[dict], steps: np.ndarray
 ) -> list[dict[str, np.ndarray]]:
-    """SPEC 7 arrays (all but `metrics`) of the first k worlds, each cut at its own T_b."""
+    """docs/spec.md section 7 arrays (all but `metrics`) of the first k worlds, each cut at its own
+    T_b."""
     stacked = {key: torch.stack([s[key] for s in states], 1).cpu().numpy() for key in _STATE_KEYS}
     if step_logs:
         logged = {

@@ -2,8 +2,8 @@
 
 Files: `results.csv` (one row per setting), `metrics.json` (per-episode metrics and aggregates,
 per setting), `version.txt`, and `episodes/<setting>/episode_<k>.npz` for the first `record`
-episodes (SPEC section 7). `run_setting` evaluates one setting (its records written at once),
-`write_run` writes the files of one or several settings (an experiment, `experiment.py`).
+episodes (docs/spec.md section 7). `run_setting` evaluates one setting (its records written at
+once), `write_run` writes the files of one or several settings (an experiment, `experiment.py`).
 """
 
 from __future__ import annotations
@@ -123,6 +123,12 @@ def prepare(cfg: EvalConfig, built: tuple[Any, Any] | None = None) -> tuple[Worl
     executor, allocator = built if built is not None else check(cfg)
     world = World(cfg.env, batch_size=cfg.runs, seed=cfg.seed, device=resolve_device(cfg.device),
                   world_offset=cfg.world_offset)
+    if bool(world.done.all()):  # not a perfect score: nothing was left to explore
+        raise ConfigError(
+            f"every one of the {cfg.runs} worlds has no frontier at reset (the robots see all "
+            f"there is to see from their starts at env.sense_radius={cfg.env.sense_radius}): "
+            "nothing to explore; use a larger map, fewer robots or a smaller sense radius"
+        )
     return world, allocator, executor
 
 
@@ -202,7 +208,7 @@ class SettingOutput:
     setting: Setting
     row: dict[str, Any]  # its results.csv row
     entry: dict[str, Any]  # its metrics.json entry (aggregates, per-episode metrics)
-    records: list[Path] = field(default_factory=list)  # its SPEC 7 episode files
+    records: list[Path] = field(default_factory=list)  # its docs/spec.md section 7 episode files
 
 
 def run_setting(
@@ -249,7 +255,7 @@ def summarize_setting(
     cfg: EvalConfig, setting: Setting, result: RolloutResult, out_dir: Path
 ) -> SettingOutput:
     """Aggregate a rollout and write its episode records."""
-    episodes = episode_metrics(result)
+    episodes = episode_metrics(result, first=cfg.world_offset)  # episode k: world offset + k
     agg = aggregate(episodes)
     row = results_row(setting, agg, result)
     records = [

@@ -104,6 +104,7 @@ class RunSetting:
     row: dict[str, str]  # results.csv
     aggregate: dict[str, dict[str, float | None]]
     episodes: list[dict[str, Any]]
+    coverage: tuple[Any, Any] | None = None  # (mean, ci95) over t, when no episodes carry it
 
 
 def load_run(run_dir: str | Path) -> tuple[dict[str, Any], list[RunSetting]]:
@@ -174,7 +175,8 @@ def table_rows(
     return header, rows
 
 
-def notes(exp: dict[str, Any], settings: list[RunSetting]) -> list[str]:
+def notes(exp: dict[str, Any], settings: list[RunSetting], version: str | None = None) -> list[str]:
+    """The table's notes; `version`: the vorl-trl version that made the run (default: this)."""
     out = []
     if exp.get("note"):
         out.append(exp["note"])
@@ -189,11 +191,12 @@ def notes(exp: dict[str, Any], settings: list[RunSetting]) -> list[str]:
         out.append(
             f"Scaled worlds (experiment.scale={exp['scale']}): not comparable with the paper."
         )
-    out.append(f"vorl-trl {__version__}, device {settings[0].row['device'] if settings else '?'}.")
+    device = settings[0].row["device"] if settings else "?"
+    out.append(f"vorl-trl {version or __version__}, device {device}.")
     return out
 
 
-def markdown(exp: dict[str, Any], settings: list[RunSetting]) -> str:
+def markdown(exp: dict[str, Any], settings: list[RunSetting], version: str | None = None) -> str:
     header, rows = table_rows(exp, settings)
     title = exp.get("title") or exp["name"]
     lines = [f"### {title}", "", "| " + " | ".join(header) + " |"]
@@ -203,7 +206,7 @@ def markdown(exp: dict[str, Any], settings: list[RunSetting]) -> str:
         + " |"
     )
     lines += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows]
-    lines += [""] + [f"{n}  " for n in notes(exp, settings)]
+    lines += [""] + [f"{n}  " for n in notes(exp, settings, version)]
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -1,4 +1,5 @@
-"""The hybrid executor's loop (paper Algorithm 1, SPEC section 4) as a state and pure functions.
+"""The hybrid executor's loop (paper Algorithm 1, docs/spec.md section 4) as a state and pure
+functions.
 
 `HybridState` holds everything the loop remembers per robot; every function below is one step
 of the loop, takes tensors and returns new ones (the executor in `hybrid.py` wires them):
@@ -191,8 +192,8 @@ def executed_branch(s: torch.Tensor, ok: torch.Tensor, exploring: torch.Tensor, 
 def recovery_trigger(state: HybridState, ok: torch.Tensor, has_goal: torch.Tensor,
                      running: torch.Tensor, triggers: tuple[str, ...], window: int, dwell: int,
                      switches: int, oscillation_from: str) -> torch.Tensor:  # fmt: skip
-    """[B, N] bool: robots whose recovery override fires now (SPEC 4 triggers by name):
-    `infeasible` (no planner path for K = dwell steps), `stall` (neither BFS progress nor new
+    """[B, N] bool: robots whose recovery override fires now (docs/spec.md section 4 triggers by
+    name): `infeasible` (no planner path for K = dwell steps), `stall` (neither BFS progress nor new
     cells over W steps), `oscillation` (>= `switches` flips of the gate state, or with
     oscillation_from `branch` of the executed branch, within W steps)."""
     fire = torch.zeros_like(ok)

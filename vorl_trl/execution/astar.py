@@ -3,29 +3,12 @@ branch alone, `vorl_trl.planning.planner`)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
 from vorl_trl.env.world import World
-from vorl_trl.execution.base import EXECUTORS, PLANNER, ExecOutput, Executor
+from vorl_trl.execution.base import PLANNER, ExecOutput, Executor
+from vorl_trl.execution.config import AstarExecutorConfig  # noqa: F401 - re-exported
 from vorl_trl.planning.planner import plan_step, yield_to_lower
-
-
-@EXECUTORS.register
-@dataclass
-class AstarExecutorConfig:
-    """`executor=astar`: the planner alone."""
-
-    name: str = "astar"
-    avoid_robots: bool = (
-        False  # block teammates within R_s of the robot (SPEC planner.avoid_robots)
-    )
-    priority: bool = True  # a robot aiming at the cell a lower-index teammate aims at waits
-
-    @staticmethod
-    def associated_class() -> type:
-        return AstarExecutor
 
 
 class AstarExecutor(Executor):

@@ -2,8 +2,8 @@
 actions, plus a registry of executors by name.
 
 An executor sees the world object but a learned one reads only the local observation and its
-goal (SPEC section 4). `EXECUTORS` (a `vorl_trl.registry.Registry`) holds the `executor` group:
-the dataclass `<Name>ExecutorConfig` (field `name` = the registry key, `associated_class()` =
+goal (docs/spec.md section 4). `EXECUTORS` (a `vorl_trl.registry.Registry`) holds the `executor`
+group: the dataclass `<Name>ExecutorConfig` (field `name` = the registry key, `associated_class()` =
 `<Name>Executor`) <-> `conf/executor/<name>.yaml`.
 """
 
@@ -17,9 +17,9 @@ import torch
 from vorl_trl.env.config import check_seed
 from vorl_trl.env.rng import keyed_uniform
 from vorl_trl.env.world import World
-from vorl_trl.registry import Registry
+from vorl_trl.execution.config import EXECUTORS, RandomExecutorConfig  # noqa: F401 - re-exported
 
-# Branch codes of the episode record (SPEC section 7).
+# Branch codes of the episode record (docs/spec.md section 7).
 REACTIVE, PLANNER, RECOVERY = 0, 1, 2
 
 
@@ -58,24 +58,10 @@ class Executor:
         """Called after `World.step` with the step's `StepInfo` (for history-based executors)."""
 
 
-EXECUTORS = Registry("executor")
-
-
-@EXECUTORS.register
-@dataclass
-class RandomExecutorConfig:
-    """`executor=random`: uniform over the feasible actions S_{i,t}."""
-
-    name: str = "random"
-
-    @staticmethod
-    def associated_class() -> type:
-        return RandomExecutor
-
-
 class RandomExecutor(Executor):
     """Uniform over the feasible actions S_{i,t}. Each draw is keyed by (seed, world, episode,
-    step, robot, action) (SPEC 6), so world k's trajectory does not depend on the batch."""
+    step, robot, action) (docs/spec.md section 6), so world k's trajectory does not depend on the
+    batch."""
 
     def __init__(self, seed: int = 0, device: str | torch.device = "cpu"):
         self.seed = check_seed(seed)

@@ -20,7 +20,7 @@ Sources of every constant: `DhcNetConfig` and conf/train_dqn.yaml.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -30,8 +30,9 @@ from torch import nn
 from vorl_trl.env.dynamics import UNKNOWN
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
-from vorl_trl.execution.base import EXECUTORS, REACTIVE, ExecOutput, Executor
-from vorl_trl.integrity import load_verified
+from vorl_trl.execution.base import REACTIVE, ExecOutput, Executor
+from vorl_trl.execution.config import DhcExecutorConfig, DhcNetConfig, PicoExecutorConfig  # noqa: F401 - re-exported
+from vorl_trl.integrity import CorruptFile, check_tensors, load_verified
 from vorl_trl.planning.bfs import UNREACHABLE, distance_fields
 
 DHC_CHANNELS = ("obstacle", "robots", "h_up", "h_down", "h_left", "h_right")
@@ -104,38 +105,6 @@ def comm_mask(
     nearest = torch.zeros(B, N, N, dtype=torch.bool, device=robot_pos.device)
     nearest.scatter_(2, score.topk(k, dim=2, largest=False).indices, True)
     return nearest & cand
-
-
-# ---------------------------------------------------------------------- network
-@dataclass
-class DhcNetConfig:
-    """The DHC network. Every default is the public code's (ZiyuanMa/DHC, configs.py and the
-    residual model.py): obs_radius 4, cnn_channel 128, three residual blocks, a 1x1 conv to 16
-    channels, hidden_dim 256, CommBlock output_dim 64, 2 heads, 2 layers, max_comm_agents 3
-    (the robot itself and at most 2 teammates). `priority`: PICO's priority head and topology."""
-
-    obs_radius: int = 4
-    cnn_channels: int = 128
-    res_blocks: int = 3
-    latent_channels: int = 16
-    hidden: int = 256
-    comm_dim: int = 64
-    comm_heads: int = 2
-    comm_layers: int = 2
-    max_comm: int = 3
-    priority: bool = False
-
-    def validate(self) -> DhcNetConfig:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name == "priority":
-                if not isinstance(v, bool):
-                    raise ConfigError(f"net.priority must be true or false, got {v!r}")
-                continue
-            lo = 0 if f.name in ("res_blocks", "comm_layers") else 1
-            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= 4096:
-                raise ConfigError(f"net.{f.name} must be an integer in [{lo}, 4096], got {v!r}")
-        return self
 
 
 class _ResBlock(nn.Module):
@@ -250,36 +219,15 @@ def load_dhc_net(checkpoint: str | Path | None, algo: str, device="cpu") -> DhcN
             "and pass executor.checkpoint=RUN/checkpoints/last.pt)"
         )
     ckpt = load_verified(path, map_location=device)
-    net = DhcNet(DhcNetConfig(**ckpt["net_config"])).to(device)
+    if "policy" not in ckpt or not isinstance(ckpt.get("net_config"), dict):
+        raise CorruptFile(f"checkpoint {path} is no vorl-train-dhc checkpoint (no 'policy'/'net_config')")
+    try:
+        net = DhcNet(DhcNetConfig(**ckpt["net_config"])).to(device)
+    except (TypeError, ValueError) as err:
+        raise CorruptFile(f"checkpoint {path}: net_config does not describe a network ({err})") from None
+    check_tensors(path, "policy", ckpt["policy"], net.state_dict())
     net.load_state_dict(ckpt["policy"])
     return net
-
-
-# ---------------------------------------------------------------------- executors
-@EXECUTORS.register
-@dataclass
-class DhcExecutorConfig:
-    """`executor=dhc`: `checkpoint` is a `vorl-train-dhc` checkpoint (null: the shipped one)."""
-
-    name: str = "dhc"
-    checkpoint: str | None = None
-
-    @staticmethod
-    def associated_class() -> type:
-        return DhcExecutor
-
-
-@EXECUTORS.register
-@dataclass
-class PicoExecutorConfig:
-    """`executor=pico`: `checkpoint` is a `vorl-train-dhc algo=pico` checkpoint (null: shipped)."""
-
-    name: str = "pico"
-    checkpoint: str | None = None
-
-    @staticmethod
-    def associated_class() -> type:
-        return PicoExecutor
 
 
 class DhcExecutor(Executor):

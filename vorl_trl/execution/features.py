@@ -1,6 +1,6 @@
-"""Gate features, batched [B, N, F]: the 8 of SPEC section 4 (`paper`, each in [0, 1]) and the
-extra ones designed with the branch probe (`vorl_trl.training.probe`), chosen by
-`gate.features` (a name of FEATURE_SETS)."""
+"""Gate features, batched [B, N, F]: the 8 of docs/spec.md section 4 (`paper`, each in [0, 1]) and
+the extra ones designed with the branch probe (`vorl_trl.training.probe`), chosen by `gate.features`
+(a name of FEATURE_SETS)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,12 @@ import torch
 
 from vorl_trl.env.dynamics import ACTION_DELTAS, UNKNOWN, flat_index, window_cells
 from vorl_trl.env.world import World
+from vorl_trl.execution.config import (  # noqa: F401 - re-exported
+    EXTRA_FEATURES,
+    FEATURE_SETS,
+    NEEDS_POLICY,
+    PAPER_FEATURES,
+)
 from vorl_trl.planning.bfs import UNREACHABLE
 
 
@@ -84,32 +90,6 @@ def gate_features(
         ),
         dim=-1,
     )
-
-
-# ------------------------------------------------------------------ the extra features
-PAPER_FEATURES = (
-    "crowding", "stuck", "goal_distance", "feasible_ratio", "unknown_robot", "unknown_goal",
-    "blockage", "planner_ok",
-)  # fmt: skip
-EXTRA_FEATURES = (
-    "dyn_density",  # dynamic obstacles seen now in the R_s window / cells of the window
-    "dyn_trend",  # dyn_density now minus its mean over the last W steps
-    "since_path",  # steps since the planner last had a path, / W, at most 1
-    "mate_near",  # 1 - Chebyshev distance to the nearest teammate / (R_s + 1), 0 beyond R_s
-    "agreement",  # the planner's move equals the reactive policy's
-    "policy_entropy",  # entropy of the policy's masked action distribution / log 5
-    "risk_recent",  # collisions and blocked moves over the last W steps / W
-    "progress_recent",  # BFS progress to the goal over the last W steps / W, in [-1, 1]
-    "plan_conflict",  # a dynamic obstacle seen now stands next to the planner's next cell
-    "rl_progress",  # the policy's move shortens the BFS distance to the goal
-)
-FEATURE_SETS: dict[str, tuple[str, ...]] = {
-    "paper": PAPER_FEATURES,
-    # the shipped set: the paper's 8 and every extra one (chosen with `vorl-probe`: README, the
-    # gate's features)
-    "vorl": PAPER_FEATURES + EXTRA_FEATURES,
-}
-NEEDS_POLICY = ("agreement", "policy_entropy", "rl_progress")  # features that need the policy on every robot
 
 
 def dynamic_density(world: World, radius: int | None = None) -> torch.Tensor:

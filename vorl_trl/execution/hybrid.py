@@ -1,4 +1,5 @@
-"""The hybrid executor (paper Algorithm 1, SPEC section 4) and the fixed-rule "Base" executor.
+"""The hybrid executor (paper Algorithm 1, docs/spec.md section 4) and the fixed-rule "Base"
+executor.
 
 Per step the rollout calls `fidelity(world)` (features z, gate p, online update, hysteresis),
 hands p to the allocator, then `act(world)` (planner and reactive moves, the executed branch,
@@ -8,7 +9,6 @@ recovery), `World.step`, and `observe` (the step's outcome). The loop's memory i
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -30,12 +30,16 @@ from vorl_trl.execution.algorithm import (
     window_sum,
 )
 from vorl_trl.execution.base import (
-    EXECUTORS,
     PLANNER,
     REACTIVE,
     RECOVERY,
     ExecOutput,
     Executor,
+)
+from vorl_trl.execution.config import (  # noqa: F401 - re-exported
+    RECOVERY_TRIGGERS,
+    HybridExecutorConfig,
+    RuleExecutorConfig,
 )
 from vorl_trl.execution.features import (
     NEEDS_POLICY,
@@ -56,51 +60,6 @@ from vorl_trl.planning.planner import (
 )
 
 WARM_GATE = Path(__file__).resolve().parent.parent / "assets" / "gate_warm.pt"
-RECOVERY_TRIGGERS = ("infeasible", "stall", "oscillation")
-
-
-@EXECUTORS.register
-@dataclass
-class HybridExecutorConfig:
-    """`executor=hybrid`. Recovery constants are ours: the paper names the triggers only.
-
-    A robot whose planner has no path runs the reactive branch for the step (`no_path:
-    reactive`, Algorithm 1; `stay` waits with the goal kept instead: the two are level on
-    500 development worlds at D = 32 / 64 / 128, docs/experiments). Recovery fires on a stall
-    only, oscillation counts flips of the gate state, and planner robots keep the planner's
-    priority rule. `recovery_on: [infeasible, stall, oscillation]` + `oscillation_from: branch`
-    + `priority: false` is a literal reading of the paper's recovery."""
-
-    name: str = "hybrid"
-    avoid_robots: bool = False  # planner.avoid_robots
-    priority: bool = True  # planner robots yield to a lower-index robot aiming at their cell
-    no_path: str = "reactive"  # reactive: Algorithm 1 (s <- 0 for the step) | stay: the planner waits
-    switch: str = "gate"  # gate: hysteresis on p | rule: planner when it has a path (executor=rule)
-    recovery: bool = True  # the recovery override
-    recovery_on: list[str] = field(default_factory=lambda: ["stall"])  # of RECOVERY_TRIGGERS
-    oscillation_from: str = "gate"  # gate: flips of s | branch: flips of the executed branch
-    oscillation_switches: int = 3  # flips within W steps that trigger recovery
-    recovery_mode: str = "manoeuvre"  # manoeuvre: symmetry-breaking escape | reactive: the policy
-    recovery_steps: int = 3  # length of the recovery override
-    checkpoint: str | None = None  # reactive policy; None = the shipped one
-
-    def validate(self) -> HybridExecutorConfig:
-        choices = {"switch": ("gate", "rule"), "no_path": ("reactive", "stay"),
-                   "oscillation_from": ("gate", "branch"),
-                   "recovery_mode": ("manoeuvre", "reactive")}  # fmt: skip
-        for key, allowed in choices.items():
-            if getattr(self, key) not in allowed:
-                raise ValueError(f"executor.{key} must be one of {allowed}, got {getattr(self, key)!r}")
-        bad = [t for t in self.recovery_on if t not in RECOVERY_TRIGGERS]
-        if bad:
-            raise ValueError(f"executor.recovery_on: {bad[0]!r} is not one of {RECOVERY_TRIGGERS}")
-        if self.recovery_steps < 1 or self.oscillation_switches < 1:
-            raise ValueError("executor.recovery_steps and executor.oscillation_switches must be >= 1")
-        return self
-
-    @staticmethod
-    def associated_class() -> type:
-        return HybridExecutor
 
 
 def initial_gate(gate: GateConfig, names: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -123,7 +82,7 @@ class HybridExecutor(Executor):
     """Fidelity-gated switch between the planner and a reactive executor, with recovery and
     online adaptation of the per-robot gate (w_i, b_i)."""
 
-    gated = True  # takes the evaluator's `gate` group
+    gated = HybridExecutorConfig.gated  # takes the evaluator's `gate` group
 
     @classmethod
     def from_config(cls, option: HybridExecutorConfig, gate: GateConfig, seed: int = 0,
@@ -313,30 +272,11 @@ class HybridExecutor(Executor):
         return self.state.recoveries
 
 
-@EXECUTORS.register
-@dataclass
-class RuleExecutorConfig:
-    """`executor=rule`: planner, reactive policy when the planner has no path ("Base"). With
-    `fidelity`, it still estimates p_{i,t} with the warm gate (static) and hands it to the
-    allocator, without using it to switch: the ablation's CA (coupled allocator, fixed rule)."""
-
-    name: str = "rule"
-    avoid_robots: bool = False
-    checkpoint: str | None = None  # reactive policy; None = the shipped one
-    fidelity: bool = True  # report the warm gate's p to the allocator
-    gate_checkpoint: str | None = None  # None = the shipped warm gate of `features`
-    features: str = "vorl"  # the warm gate's feature set (gate.features)
-
-    @staticmethod
-    def associated_class() -> type:
-        return RuleExecutor
-
-
 class RuleExecutor(HybridExecutor):
     """The fixed rule of the ablation: planner, reactive when the planner has no path; no
     hysteresis, no recovery. Its p (warm gate, static) only feeds the allocator."""
 
-    gated = False
+    gated = RuleExecutorConfig.gated
 
     @classmethod
     def from_config(cls, option: RuleExecutorConfig, device: str | torch.device = "cpu",

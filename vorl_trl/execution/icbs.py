@@ -2,15 +2,15 @@
 
 Centralised: one solver sees every robot of a world, its goal and the shared map M_t (the
 learned executors see only their local observation). At a replanning point it plans from the
-robots' cells to their current goals g_{i,t} (the allocator's, SPEC 6) over M_t: occupied cells
-(static obstacles, and dynamic obstacles where they were seen, so those seen now) are blocked,
-except stale dynamic-obstacle marks (no robot sees the cell now) when `env.stale_marks` reads
-them as passable, as the planner and the allocator do (this executor's `auto` reading);
-unknown cells are passable unless `unknown_passable=false`. Dynamic obstacles are not
-predicted (their cells one step ahead stay open). The plan covers a window of `window` steps (RHCR-style
+robots' cells to their current goals g_{i,t} (the allocator's, docs/spec.md section 6) over M_t:
+occupied cells (static obstacles, and dynamic obstacles where they were seen, so those seen now) are
+blocked, except stale dynamic-obstacle marks (no robot sees the cell now) when `env.stale_marks`
+reads them as passable, as the planner and the allocator do (this executor's `auto` reading);
+unknown cells are passable unless `unknown_passable=false`. Dynamic obstacles are not predicted
+(their cells one step ahead stay open). The plan covers a window of `window` steps (RHCR-style
 windowed cost, `icbs_kernels`); the robots execute it and the world is replanned every
-`replan_every` steps, or at once when a goal changes, a robot is off its planned cell (a
-blocked move or a collision), or the next planned cell of some robot is occupied now.
+`replan_every` steps, or at once when a goal changes, a robot is off its planned cell (a blocked
+move or a collision), or the next planned cell of some robot is occupied now.
 
 A search that runs out of its budgets (`max_expansions`, `max_nodes`) or of its wall-clock
 limit (`time_limit_ms`, off by default) is counted in `stats` and the world runs the project's
@@ -28,70 +28,17 @@ budgets already bound every call and keep runs reproducible.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
 from vorl_trl.env.dynamics import FREE, OCCUPIED
 from vorl_trl.env.world import World
-from vorl_trl.errors import ConfigError
-from vorl_trl.execution.base import EXECUTORS, PLANNER, REACTIVE, ExecOutput, Executor
+from vorl_trl.execution.base import PLANNER, REACTIVE, ExecOutput, Executor
+from vorl_trl.execution.config import IcbsExecutorConfig  # noqa: F401 - re-exported
 from vorl_trl.execution.icbs_kernels import SOLVED, TIMEOUT, solve_worlds
 from vorl_trl.planning.planner import plan_step, yield_to_lower
 
 SEARCH = REACTIVE  # branch code of a move taken from the executor's own search (not the planner)
-
-
-@EXECUTORS.register
-@dataclass
-class IcbsExecutorConfig:
-    """`executor=icbs`. merge_bound B = 5: MA-CBS and ICBS recommend a small B (1..10 on the
-    maps they report); the budgets and the window are ours."""
-
-    name: str = "icbs"
-    window: int = 16  # w: conflicts are resolved for t = 1..w (RHCR's window)
-    replan_every: int = 4  # h: replan after h executed steps (and whenever the plan breaks)
-    merge_bound: int = 5  # B: merge two groups after more than B conflicts between them
-    max_meta: int = 3  # largest meta-agent (joint A* over its members)
-    max_expansions: int = 20_000  # low-level expansions per call (then: planner fallback)
-    max_nodes: int = 256  # constraint-tree nodes per call
-    # wall-clock limit per world's call in ms (then: planner fallback, counted); None: off, as
-    # a limit makes results depend on the machine and its load (the budgets above bound a call)
-    time_limit_ms: float | None = None
-    unknown_passable: bool = True  # plan through unknown cells (False: known-free cells only)
-
-    def validate(self) -> IcbsExecutorConfig:
-        """ConfigError (one line) on the first out-of-range field; returns self."""
-        limits = {
-            "window": (1, 48),
-            "replan_every": (1, self.window),
-            "merge_bound": (0, 1_000_000),
-            "max_meta": (1, 3),
-            "max_expansions": (1, 10**9),
-            "max_nodes": (1, 1_000_000),
-        }
-        for key, (lo, hi) in limits.items():
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ConfigError(f"executor.{key} must be an integer in [{lo}, {hi}], got {value!r}")
-        limit = self.time_limit_ms
-        if limit is not None and (
-            isinstance(limit, bool) or not isinstance(limit, (int, float))
-            or not math.isfinite(limit) or not 0 < limit <= 3.6e6
-        ):  # fmt: skip
-            raise ConfigError(f"executor.time_limit_ms must be null or a number in (0, 3.6e6], got {limit!r}")
-        return self
-
-    @property
-    def time_limit_ns(self) -> int:
-        """The kernel's limit: 0 when off, else at least 1 ns."""
-        return 0 if self.time_limit_ms is None else max(1, int(self.time_limit_ms * 1e6))
-
-    @staticmethod
-    def associated_class() -> type:
-        return IcbsExecutor
 
 
 class IcbsExecutor(Executor):

@@ -21,16 +21,14 @@ changes a decision: the same seed gives the same result whatever the batch.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 
 from vorl_trl.env.dynamics import OCCUPIED
 from vorl_trl.env.world import World
 from vorl_trl.errors import ConfigError
-from vorl_trl.execution.base import EXECUTORS, REACTIVE, ExecOutput, Executor
+from vorl_trl.execution.base import REACTIVE, ExecOutput, Executor
+from vorl_trl.execution.config import MatsLpExecutorConfig  # noqa: F401 - re-exported
 from vorl_trl.execution.mats_lp_kernels import (
     backup,
     goal_fields,
@@ -45,52 +43,10 @@ _PAD = 64  # network batches are padded to a multiple of this many rows
 _QUANTUM = 1e-4  # probabilities and values are rounded to this before the search reads them
 
 
-@EXECUTORS.register
-@dataclass
-class MatsLpExecutorConfig:
-    """`executor=mats_lp`: the published parameters of MATS-LP (reference implementation's
-    defaults), plus `rollout_steps` and `seed` (ours)."""
-
-    name: str = "mats_lp"
-    expansions: int = 250  # expansion rounds per decision (num_expansions)
-    gamma: float = 0.96
-    puct_c: float = 4.44  # pb_c_init
-    obs_radius: int = 5
-    agents_to_plan: int = 3
-    random_action_chance: float = 0.6  # in rollouts
-    progress_reward: float = 0.1  # progressed_reward
-    steps_limit: int = 128  # the simulated horizon (tree depth + rollout)
-    rollout_steps: int = 0  # policy rollout steps after a new leaf (0: the value head alone)
-    checkpoint: str | None = None  # its prior, a `vorl-train` checkpoint; None = MATS_LP_PRIOR
-
-    def validate(self) -> MatsLpExecutorConfig:
-        """ConfigError (one line) on the first invalid field; returns self."""
-        ints = {"expansions": (0, 100_000), "obs_radius": (1, 32), "agents_to_plan": (1, 3),
-                "steps_limit": (1, 100_000), "rollout_steps": (0, 1_000)}  # fmt: skip
-        for key, (lo, hi) in ints.items():
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ConfigError(f"executor.{key} must be an integer in [{lo}, {hi}], got {value!r}")
-        floats = {"gamma": (0.0, 1.0, False), "puct_c": (0.0, math.inf, True),
-                  "random_action_chance": (0.0, 1.0, True), "progress_reward": (0.0, math.inf, True)}  # fmt: skip
-        for key, (lo, hi, lo_closed) in floats.items():
-            value = getattr(self, key)
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-            ok = ok and math.isfinite(value) and (lo <= value if lo_closed else lo < value) and value <= hi
-            if not ok:
-                interval = f"{'[' if lo_closed else '('}{lo}, {hi}]"
-                raise ConfigError(f"executor.{key} must be a finite number in {interval}, got {value!r}")
-        return self
-
-    @staticmethod
-    def associated_class() -> type:
-        return MatsLpExecutor
-
-
 class MatsLpExecutor(Executor):
     """One MCTS per robot, all trees batched; branch REACTIVE (a learned prior's search)."""
 
-    stale_marks = "blocked"  # its prior, the reactive policy, sees every mark as an obstacle
+    stale_marks = MatsLpExecutorConfig.stale_marks  # its prior, the reactive policy, sees every mark as an obstacle
 
     @classmethod
     def from_config(cls, option: MatsLpExecutorConfig, seed: int = 0,

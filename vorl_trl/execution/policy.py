@@ -1,4 +1,4 @@
-"""The reactive policy of SPEC section 5: an EPOM-like network shared by all robots.
+"""The reactive policy of docs/spec.md section 5: an EPOM-like network shared by all robots.
 
 Robots are batch entries: the network maps one robot's local observation (the (2R+1)^2 window
 of `vorl_trl.env.observation.CHANNELS`), its goal offset and its action mask S_{i,t} to masked
@@ -10,7 +10,7 @@ and a value operator, both on the ("agents", ...) keys of `ExplorationEnv`, shar
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -18,8 +18,13 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
-from vorl_trl.env.observation import CHANNELS, SPEC_CHANNELS
-from vorl_trl.registry import Registry
+from vorl_trl.env.observation import CHANNELS
+from vorl_trl.execution.config import (  # noqa: F401 - re-exported
+    _BEFORE_FIELD,
+    POLICIES,
+    PolicyConfig,
+    policy_config_from_dict,
+)
 
 N_ACTIONS = 5
 OBS = ("agents", "observation")
@@ -31,101 +36,6 @@ VALUE = ("agents", "state_value")
 HIDDEN = ("agents", "hidden")
 RNN = ("agents", "rnn_h")  # GRU state fed to the step
 NEXT_RNN = ("next", "agents", "rnn_h")  # GRU state after the step
-
-
-# The `policy` group (vorl-train): the network classes of the reactive branch.
-POLICIES = Registry("policy")
-
-
-@POLICIES.register
-@dataclass
-class PolicyConfig:
-    """The network of the reactive branch (`policy=epom`); the defaults are the trained one's.
-
-    `conv_channels`: 3x3 'valid' convolutions over the window (each shrinks it by 2 cells);
-    `conv_strides`: their strides (empty: all 1; a stride-2 first convolution maps the 11x11
-    window to 5x5 centred cells, the centre one seeing the robot's full 3x3 neighbourhood);
-    `hidden`: width of the fully connected layer that joins the window features with the goal
-    offset and the action mask; `gru`: a GRU cell of width `hidden` after it (recurrent memory,
-    off by default for speed); `obs_radius`: R_obs of the window the network was built for;
-    `goal_distance`: read the window's goal-distance channel (CHANNELS[5]) and, beside the goal
-    offset, which of the 4 moves is strictly closer to the goal by it; `visited`: read the
-    robot's own-trail channel (CHANNELS[6]); `dynamic_trail`: read the dynamic obstacles'
-    previous cells (CHANNELS[7]: with channel 1, where each obstacle is heading; off for the
-    shipped weights). Checkpoints made before a channel existed load with it off.
-    """
-
-    name: str = "epom"
-    conv_channels: list[int] = field(default_factory=lambda: [16, 32])  # 11x11 -> 5x5 -> 3x3
-    conv_strides: list[int] = field(default_factory=lambda: [2, 1])
-    hidden: int = 128
-    gru: bool = False
-    obs_radius: int = 5  # EPOM's 11x11 window (R_s stays 3; README: reactive policy)
-    goal_distance: bool = True
-    visited: bool = True
-    dynamic_trail: bool = False
-    # how the window reads a stale dynamic-obstacle mark (no robot sees the cell now):
-    # `blocked` as the map holds it (an obstacle; how the shipped weights were trained),
-    # `passable` as free (how the shipped checkpoint reads them: README, issue 11); the training
-    # env's and the allocator's `env.stale_marks` follow it
-    stale_marks: str = "blocked"
-
-    @staticmethod
-    def associated_class() -> type:
-        return EpomPolicy
-
-    @property
-    def channel_index(self) -> list[int]:
-        """The indices into CHANNELS the network reads."""
-        return [0, 1, 2, 3, 4] + [5] * self.goal_distance + [6] * self.visited + [7] * self.dynamic_trail
-
-    @property
-    def channels(self) -> int:
-        return len(self.channel_index)
-
-    @property
-    def reads_extras(self) -> bool:
-        """The network reads a channel beyond the SPEC's five (env.obs_extras needed)."""
-        return self.channels > SPEC_CHANNELS
-
-    @property
-    def side(self) -> int:
-        return 2 * self.obs_radius + 1
-
-    @property
-    def strides(self) -> list[int]:
-        return list(self.conv_strides) or [1] * len(self.conv_channels)
-
-    @property
-    def feature_sides(self) -> list[int]:
-        """The side of the window after each convolution ('valid', 3x3)."""
-        sides, side = [], self.side
-        for stride in self.strides:
-            side = (side - 3) // stride + 1
-            sides.append(side)
-        return sides
-
-    def validate(self) -> PolicyConfig:
-        from vorl_trl.errors import ConfigError
-
-        if self.stale_marks not in ("blocked", "passable"):
-            raise ConfigError(f"policy.stale_marks must be blocked or passable, got {self.stale_marks!r}")
-        if len(self.strides) != len(self.conv_channels) or any(s < 1 for s in self.strides):
-            raise ConfigError(
-                "policy.conv_strides: one positive stride per convolution (or [] for all 1)"
-            )
-        side = self.side
-        for stride in self.strides:
-            if side < 3 or (side - 3) % stride:
-                raise ConfigError(
-                    f"policy.conv_channels/conv_strides: {len(self.conv_channels)} 3x3 "
-                    f"convolutions with strides {self.strides} do not tile a "
-                    f"{self.side}x{self.side} window (obs_radius={self.obs_radius})"
-                )
-            side = (side - 3) // stride + 1
-        if self.hidden < 1 or any(c < 1 for c in self.conv_channels):
-            raise ConfigError("policy.hidden and policy.conv_channels must be positive")
-        return self
 
 
 def goal_features(goal_vec: torch.Tensor) -> torch.Tensor:
@@ -147,8 +57,8 @@ def closer_moves(dist: torch.Tensor) -> torch.Tensor:
 
 
 class EpomTrunk(nn.Module):
-    """(observation [*, C, S, S], goal_vec [*, 2], action_mask [*, 5] [, h [*, hidden]]) ->
-    features [*, hidden] (and the next GRU state [*, hidden] when `cfg.gru`)."""
+    """(observation [*, C, S, S], goal_vec [*, 2], action_mask [*, 5], and h [*, hidden] when
+    `cfg.gru`) -> features [*, hidden] (and the next GRU state [*, hidden] when `cfg.gru`)."""
 
     def __init__(self, cfg: PolicyConfig):
         super().__init__()
@@ -278,17 +188,6 @@ def default_checkpoint() -> Path:
     return Path(__file__).resolve().parent.parent / "assets" / "rl_policy.pt"
 
 
-# What a checkpoint saved before a field existed meant by its absence (not the defaults).
-_BEFORE_FIELD = {"conv_strides": [], "goal_distance": False, "visited": False}
-
-
-def policy_config_from_dict(d: dict) -> PolicyConfig:
-    """The PolicyConfig a checkpoint was saved with (one saved before `goal_distance` existed
-    did not read that channel)."""
-    d = {**_BEFORE_FIELD, **d}
-    return PolicyConfig(**{k: v for k, v in d.items() if k in PolicyConfig.__dataclass_fields__})
-
-
 def policy_stale_marks(path: str | Path | None = None) -> str:
     """How the policy of checkpoint `path` (the shipped one when None) reads stale marks."""
     from vorl_trl.integrity import load_verified
@@ -301,13 +200,14 @@ def load_policy(path: str | Path | None = None, device: str | torch.device = "cp
     """The network of a `vorl-train` checkpoint (the shipped one when `path` is None), in eval
     mode. Loaded with `weights_only=True`."""
     path = Path(path) if path is not None else default_checkpoint()
-    from vorl_trl.integrity import CorruptFile, load_verified
+    from vorl_trl.integrity import CorruptFile, check_tensors, load_verified
 
     ckpt = load_verified(path, map_location=device)
     if "policy" not in ckpt or "policy_config" not in ckpt:
         raise CorruptFile(f"checkpoint {path} is no policy checkpoint (no 'policy' entry)")
     try:
         net = EpomPolicy(policy_config_from_dict(ckpt["policy_config"])).to(device)
+        check_tensors(path, "policy", ckpt["policy"], net.state_dict())
         net.load_state_dict(ckpt["policy"])
     except (KeyError, TypeError, ValueError, RuntimeError) as err:  # a config or weights that do not fit
         lines = [ln.strip() for ln in str(err).strip().splitlines() if ln.strip()] or [type(err).__name__]

@@ -2,39 +2,26 @@
 
 The executor reads only what a robot senses: its local window of the shared map around itself
 (`local_observation`), its goal offset, its action mask S_{i,t} and the cells it has itself
-stood on; never the global map nor teammates beyond the window (SPEC section 4).
+stood on; never the global map nor teammates beyond the window (docs/spec.md section 4).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
 from vorl_trl.env.world import World
-from vorl_trl.execution.base import EXECUTORS, REACTIVE, ExecOutput, Executor
+from vorl_trl.execution.base import REACTIVE, ExecOutput, Executor
+from vorl_trl.execution.config import RlExecutorConfig  # noqa: F401 - re-exported
 from vorl_trl.execution.policy import EpomPolicy, load_policy
-
-
-@EXECUTORS.register
-@dataclass
-class RlExecutorConfig:
-    """`executor=rl`: `checkpoint` is a `vorl-train` checkpoint (null: the shipped one)."""
-
-    name: str = "rl"
-    checkpoint: str | None = None
-
-    @staticmethod
-    def associated_class() -> type:
-        return RlExecutor
 
 
 class RlExecutor(Executor):
     """Every robot takes the argmax of the policy's masked logits; branch = REACTIVE."""
 
-    stale_marks = "policy"  # the allocator reads marks as the policy's window does
+    stale_marks = RlExecutorConfig.stale_marks  # the allocator reads marks as the policy's window does
 
     def __init__(
         self,

@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
-from vorl_trl.planning.bfs import UNREACHABLE, bfs_reference, distance_at, distance_fields
+from vorl_trl.lazy import lazy_exports
 
-__all__ = ["UNREACHABLE", "bfs_reference", "distance_at", "distance_fields"]
+_EXPORTS = {
+    "UNREACHABLE": "vorl_trl.planning.bfs",
+    "bfs_reference": "vorl_trl.planning.bfs",
+    "distance_at": "vorl_trl.planning.bfs",
+    "distance_fields": "vorl_trl.planning.bfs",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -1,4 +1,4 @@
-"""The planner branch (SPEC section 4): shortest paths on the shared map, one move per step.
+"""The planner branch (docs/spec.md section 4): shortest paths on the shared map, one move per step.
 
 On a 4-connected unit-cost grid a BFS distance field from the goal gives the same optimal paths
 as A*: every robot takes the neighbour move whose goal distance is one less than its own, ties

@@ -11,10 +11,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from vorl_trl.env.config import EnvConfig, check_finite, check_range, env_preset, resolve_device
+from vorl_trl.env.config import EnvConfig, check_device, check_finite, check_range, env_preset
 from vorl_trl.errors import ConfigError
-from vorl_trl.execution.policy import EpomPolicy, PolicyConfig, policy_config_from_dict
-from vorl_trl.seeds import EVAL_SEED, TRAIN_EVAL_SEED, TRAIN_SEED
+from vorl_trl.execution.config import GateConfig, PolicyConfig, policy_config_from_dict
+from vorl_trl.seeds import EVAL_SEED, PRETRAIN_SEED, TRAIN_EVAL_SEED, TRAIN_SEED
 
 
 @dataclass
@@ -95,8 +95,8 @@ PROGRESS_BAR = {"auto": None, "true": True, "always": True, "false": False, "nev
 
 @dataclass
 class CurriculumConfig:
-    """Dynamic-obstacle density curriculum (issue 11: the reactive policy must meet the traffic of
-    the evaluation). With a non-empty `dynamic_obstacles` list the collector's worlds cycle
+    """Dynamic-obstacle density curriculum (the reactive policy must meet the traffic of the
+    evaluation). With a non-empty `dynamic_obstacles` list the collector's worlds cycle
     through those obstacle counts, `iterations_per_stage` collector iterations each (the worlds
     are rebuilt at a stage change); the periodic evaluation keeps `env.dynamic_obstacles`."""
 
@@ -150,6 +150,9 @@ class TrainConfig:
     # policy weights to start from (a vorl-train checkpoint or the shipped asset): fresh
     # optimizer and counters, the policy config must match; None = random initialisation
     init_weights: str | None = None
+    # with resume=: fields this sitting may change although they change what the run learns
+    # (e.g. [ppo.lr]); recorded in the run dir's history.jsonl. See RESUME_MAY_CHANGE.
+    resume_allow: list[str] = field(default_factory=list)
 
     def checkpoint_every(self) -> int:
         """Frames between checkpoints: the logger's, else 10 % of the run (at most 2M, at least
@@ -179,7 +182,7 @@ class TrainConfig:
         check_finite(self)
         self.env.validate()
         self.policy.validate()
-        resolve_device(self.device)
+        check_device(self.device)
         c, p = self.collector, self.ppo
         if str(self.logger.progress_bar).lower() not in PROGRESS_BAR:
             raise ConfigError(
@@ -216,9 +219,10 @@ class TrainConfig:
             )
         if not 0 < p.gamma <= 1 or not 0 <= p.gae_lambda <= 1:
             raise ConfigError("ppo.gamma must be in (0, 1] and ppo.gae_lambda in [0, 1]")
-        if self.seed < 0 or self.seed >= EVAL_SEED or self.eval.seed >= EVAL_SEED:
+        if self.seed < 0 or self.seed >= EVAL_SEED or not 0 <= self.eval.seed < EVAL_SEED:
             raise ConfigError(
-                f"training seeds must be in [0, {EVAL_SEED}) (evaluation uses >= {EVAL_SEED})"
+                f"seed={self.seed} eval.seed={self.eval.seed}: training seeds must be in "
+                f"[0, {EVAL_SEED}) (evaluation uses >= {EVAL_SEED})"
             )
         if self.logger.keep_best and not (self.eval.fixed_worlds and self.eval.every_frames):
             raise ConfigError(
@@ -274,7 +278,8 @@ def check_resume(cfg: TrainConfig) -> dict:
     """The checkpoint `cfg.resume` names, read and verified (digest), and checked to fit the
     network of `cfg.policy` (the same layers; a checkpoint reading fewer window channels is
     grown at resume). ConfigError (one line) otherwise."""
-    from vorl_trl.integrity import load_verified
+    from vorl_trl.execution.policy import EpomPolicy
+    from vorl_trl.integrity import check_tensors, load_verified
 
     path = resume_checkpoint(cfg.resume)
     try:
@@ -283,6 +288,7 @@ def check_resume(cfg: TrainConfig) -> dict:
             raise ValueError(f"checkpoint {path} is no vorl-train checkpoint (no optimizer/frames)")
         old_cfg = policy_config_from_dict(ckpt["policy_config"])
         old = EpomPolicy(old_cfg)
+        check_tensors(path, "policy", ckpt["policy"], old.state_dict())
         old.load_state_dict(ckpt["policy"])
     except (OSError, ValueError, KeyError, TypeError, RuntimeError) as err:
         line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
@@ -305,3 +311,103 @@ def check_resume(cfg: TrainConfig) -> dict:
             f"resume={cfg.resume}: the checkpoint's network has no {missing[0]} (policy= differs)"
         )
     return ckpt
+
+
+def check_init_weights(cfg: TrainConfig) -> None:
+    """`init_weights=` read and checked before any work, as the trainer will load it (a
+    vorl-train checkpoint or the shipped asset; the same network as `policy=`, which may read
+    more window channels; every tensor finite, of its shape and dtype). ConfigError (one
+    line) otherwise."""
+    from dataclasses import asdict
+
+    from vorl_trl.execution.policy import EpomPolicy
+    from vorl_trl.integrity import check_tensors, load_verified
+
+    if not cfg.init_weights:
+        return
+    path = Path(cfg.init_weights)
+    what = f"init_weights={cfg.init_weights}"
+    if not path.is_file():
+        raise ConfigError(f"{what}: no such file" if not path.exists() else f"{what} is not a file")
+    try:
+        ckpt = load_verified(path)
+        if "policy" not in ckpt or "policy_config" not in ckpt:
+            raise ValueError(f"checkpoint {path} is no policy checkpoint (no 'policy'/'policy_config')")
+        saved = policy_config_from_dict(ckpt["policy_config"])
+        check_tensors(path, "policy", ckpt["policy"], EpomPolicy(saved).state_dict())
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError) as err:
+        line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ConfigError(f"{what}: {line}") from None
+    ignored = {"stale_marks": None, "dynamic_trail": None}  # as the trainer's load_weights
+    same = {**asdict(saved), **ignored} == {**asdict(cfg.policy), **ignored}
+    if not same or any(c not in cfg.policy.channel_index for c in saved.channel_index):
+        diff = sorted(k for k, v in asdict(saved).items()
+                      if k not in ignored and asdict(cfg.policy).get(k) != v)  # fmt: skip
+        raise ConfigError(
+            f"{what} holds another network than policy= of this run (it differs in "
+            f"{', '.join('policy.' + k for k in diff) or 'its input channels'})"
+        )
+
+
+# What a resumed `vorl-train` may change without `resume_allow=`: none of them changes what the
+# run learns (its length, its logging and checkpoints, its threads and device, the resume itself).
+RESUME_MAY_CHANGE = ("collector.total_frames", "logger", "threads", "device", "resume",
+                     "overwrite", "resume_allow", "init_weights")  # fmt: skip
+
+
+def check_resume_config(cfg: TrainConfig, ckpt: dict) -> dict:
+    """The fields `cfg` changes from the config saved in the resumed checkpoint `ckpt`
+    (`vorl_trl.cli.rundir.resume_changes`: ConfigError for one outside RESUME_MAY_CHANGE and
+    `cfg.resume_allow`). A checkpoint without a saved config is refused."""
+    from dataclasses import asdict
+
+    from vorl_trl.resume import resume_changes
+
+    saved = ckpt.get("config")
+    if not isinstance(saved, dict) or not saved:
+        raise ConfigError(
+            f"resume={cfg.resume}: the checkpoint holds no config to compare this run's with "
+            "(not written by vorl-train); init_weights= starts a new run from its weights"
+        )
+    return resume_changes(cfg.resume, saved, asdict(cfg), RESUME_MAY_CHANGE, cfg.resume_allow)
+
+
+# ------------------------------------------------------------------- vorl-pretrain-gate
+@dataclass
+class PretrainGateConfig:
+    """`vorl-pretrain-gate`: `batches` rollouts of `worlds` training worlds each."""
+
+    env: EnvConfig = field(default_factory=lambda: env_preset("train"))
+    gate: GateConfig = field(default_factory=GateConfig)
+    allocator: Any = None  # an `allocator` group option (its dataclass)
+    reactive: str = "rl"  # rl | random
+    checkpoint: str | None = None  # the rl policy; None = the shipped one
+    worlds: int = 8
+    batches: int = 2
+    seed: int = PRETRAIN_SEED
+    device: str = "cpu"
+    output: str = "gate_warm.pt"
+    progress: bool = True
+
+    def validate(self) -> PretrainGateConfig:
+        """Raise ConfigError (one line naming the field and its value) on a bad field."""
+        from vorl_trl.env.config import (
+            check_device,
+            check_finite,
+            check_range,
+            check_seed,
+        )
+        from vorl_trl.errors import ConfigError
+        from vorl_trl.execution.config import check_gate_config
+
+        check_finite(self)
+        self.env.validate()
+        check_gate_config(self.gate)
+        if self.reactive not in ("rl", "random"):
+            raise ConfigError(f"reactive must be 'rl' or 'random', got {self.reactive!r}")
+        check_range("worlds", self.worlds, 1)
+        check_range("batches", self.batches, 1)
+        check_seed(self.seed)
+        check_device(self.device)
+        return self
+

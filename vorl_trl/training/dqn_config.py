@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import ClassVar
 
 from vorl_trl.env.config import EnvConfig, check_finite, check_seed
 from vorl_trl.errors import ConfigError
-from vorl_trl.execution.dhc import DhcNetConfig
+from vorl_trl.execution.config import DhcNetConfig
 
 
 @dataclass
@@ -95,7 +96,11 @@ class DqnTrainConfig:
     resume: str | None = None  # a checkpoint or its run dir: continue (counters, optimizer, target net)
     overwrite: bool = False  # allow a run dir that already holds a checkpoint (replaced)
     max_wall_s: float | None = None  # stop (and checkpoint) after this many seconds of this sitting
-    # static density ~ U[0.15, 0.45] per world (SPEC 5's training range; DHC: triangular(0, .33, .5))
+    # with resume=: fields this sitting may change beyond RESUME_MAY_CHANGE (e.g. [dqn.lr]);
+    # recorded in the run dir's history.jsonl
+    resume_allow: list[str] = field(default_factory=list)
+    # static density ~ U[0.15, 0.45] per world (docs/spec.md section 5's training range; DHC:
+    # triangular(0, .33, .5))
     env: EnvConfig = field(default_factory=lambda: EnvConfig(p_occ=0.15, p_occ_max=0.45))
     allocator: str = "greedy"  # goals from the allocator (ours; the PPO policy trains with it too)
     net: DhcNetConfig = field(default_factory=DhcNetConfig)
@@ -104,6 +109,12 @@ class DqnTrainConfig:
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     collector: DqnCollectorConfig = field(default_factory=DqnCollectorConfig)
     logger: DqnLoggerConfig = field(default_factory=DqnLoggerConfig)
+
+    # what a resumed run may change without resume_allow= (nothing of what it learns)
+    RESUME_MAY_CHANGE: ClassVar[tuple[str, ...]] = (
+        "collector.total_frames", "max_wall_s", "logger", "threads", "device", "resume",
+        "overwrite", "resume_allow",
+    )  # fmt: skip
 
     @property
     def max_robots(self) -> int:

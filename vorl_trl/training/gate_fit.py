@@ -44,6 +44,8 @@ def save_gate(path: str | Path, w: torch.Tensor, b: torch.Tensor, meta: dict,
     (`vorl_trl.integrity`)."""
     from vorl_trl.integrity import save_atomic
 
+    if not (bool(torch.isfinite(w).all()) and bool(torch.isfinite(b).all())):
+        raise ValueError(f"gate fit gave non-finite weights: {path} not written")
     save_atomic(
         {"w": w.float(), "b": b.float().reshape(()), "features": list(features),
          "meta": json.loads(json.dumps(meta, default=str))},

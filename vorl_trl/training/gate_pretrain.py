@@ -1,4 +1,4 @@
-"""Gate warm start (SPEC section 4): fit (w, b) offline on self-supervised (z, y) pairs.
+"""Gate warm start (docs/spec.md section 4): fit (w, b) offline on self-supervised (z, y) pairs.
 
 Rollouts of the hybrid executor with a cold, static gate on the training distribution collect,
 at every update step Delta_up, the pair (z_{i,t}, y_{i,t} = 1{Q_{i,t} >= 0}) of each robot whose
@@ -10,59 +10,22 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from dataclasses import asdict
 
 import torch
 from tqdm import tqdm
 
-from vorl_trl.env.config import EnvConfig, env_preset
 from vorl_trl.env.goals import GoalProvider
 from vorl_trl.env.world import World
-from vorl_trl.execution.gate import GateConfig, feature_names
+from vorl_trl.execution.gate import feature_names
 from vorl_trl.execution.hybrid import HybridExecutor
 from vorl_trl.execution.loop import run_step
-from vorl_trl.seeds import PRETRAIN_SEED
+from vorl_trl.training.config import PretrainGateConfig  # noqa: F401 - re-exported
 from vorl_trl.training.gate_fit import fit_gate, save_gate
 
 
-@dataclass
-class PretrainGateConfig:
-    """`vorl-pretrain-gate`: `batches` rollouts of `worlds` training worlds each."""
-
-    env: EnvConfig = field(default_factory=lambda: env_preset("train"))
-    gate: GateConfig = field(default_factory=GateConfig)
-    allocator: Any = None  # an `allocator` group option (its dataclass)
-    reactive: str = "rl"  # rl | random
-    checkpoint: str | None = None  # the rl policy; None = the shipped one
-    worlds: int = 8
-    batches: int = 2
-    seed: int = PRETRAIN_SEED
-    device: str = "cpu"
-    output: str = "gate_warm.pt"
-    progress: bool = True
-
-    def validate(self) -> PretrainGateConfig:
-        """Raise ConfigError (one line naming the field and its value) on a bad field."""
-        from vorl_trl.env.config import (
-            check_finite,
-            check_range,
-            check_seed,
-            resolve_device,
-        )
-        from vorl_trl.errors import ConfigError
-        from vorl_trl.execution.gate import check_gate_config
-
-        check_finite(self)
-        self.env.validate()
-        check_gate_config(self.gate)
-        if self.reactive not in ("rl", "random"):
-            raise ConfigError(f"reactive must be 'rl' or 'random', got {self.reactive!r}")
-        check_range("worlds", self.worlds, 1)
-        check_range("batches", self.batches, 1)
-        check_seed(self.seed)
-        resolve_device(self.device)
-        return self
+class NotEnoughPairs(RuntimeError):
+    """The rollouts gave no pairs, or pairs of one class only: no gate can be fitted."""
 
 
 def collect_pairs(world: World, provider: GoalProvider, executor: HybridExecutor,
@@ -99,7 +62,11 @@ def pretrain_gate(cfg: PretrainGateConfig, make_provider, make_executor) -> dict
         ys.append(y)
     z, y = torch.cat(zs), torch.cat(ys)
     if len(y) == 0 or y.min() == y.max():
-        raise RuntimeError(f"gate pre-training collected {len(y)} pairs of one class only: run longer")
+        what = "no pairs" if len(y) == 0 else f"{len(y)} pairs, all of one class"
+        raise NotEnoughPairs(
+            f"the rollouts gave {what}: too little data to fit a gate; give more worlds= or "
+            "batches= (or a larger env)"
+        )
     w, b, before, after = fit_gate(z, y, l2=cfg.gate.l2)
     summary = {
         "pairs": int(len(y)),

@@ -158,8 +158,8 @@ def grow_input_channels(ckpt: dict, net: EpomPolicy, params: list[torch.Tensor])
 def evaluate_policy(cfg: TrainConfig, net: EpomPolicy, world_offset: int = 0) -> dict[str, float]:
     """Deterministic rollouts (argmax) of `eval.num_envs` training-distribution worlds (the same
     ones each time with `eval.fixed_worlds`), the evaluator's loop (`vorl_trl.execution.loop`);
-    SPEC section 2 metrics averaged. With `eval.dynamic_obstacles`, `eval.num_envs` worlds at
-    each count: the means over all, and `eval/success_rate_d<D>` per count."""
+    docs/spec.md section 2 metrics averaged. With `eval.dynamic_obstacles`, `eval.num_envs` worlds
+    at each count: the means over all, and `eval/success_rate_d<D>` per count."""
     counts = cfg.eval.dynamic_obstacles or [cfg.env.dynamic_obstacles]
     offset = 0 if cfg.eval.fixed_worlds else world_offset
     rows = [_evaluate_at(replace(cfg.env, dynamic_obstacles=int(d)), cfg, net, offset) for d in counts]

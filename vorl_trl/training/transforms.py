@@ -61,7 +61,7 @@ class ExplorationShaping(Transform):
       of the env's own `reward.no_move` (training sets that one in conf/env/train.yaml).
 
     Finished worlds are frozen and get 0. Only the reward reads the map; the policy's
-    observation is unchanged (SPEC section 4). The transform reads the world of the env it
+    observation is unchanged (docs/spec.md section 4). The transform reads the world of the env it
     wraps (`parent.base_env.world`), so it goes on each `ExplorationEnv` (inside the worker of
     a `ParallelEnv`, not around it); it snapshots the robots and goals before every step.
     """
