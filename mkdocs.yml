@@ -87,6 +87,8 @@ nav:
       - Use a GPU: howto/gpu.md
       - Failure and recovery: howto/failure-recovery.md
       - Your own TorchRL algorithm: howto/own-algorithm.md
+      - TorchRL, PettingZoo and loggers: howto/torchrl.md
+      - BenchMARL: howto/benchmarl.md
       - Animations: howto/animations.md
   - API reference:
       - api/index.md

@@ -208,7 +208,7 @@ def _check_summary(sweep: Path, capsys, monkeypatch) -> None:
     assert rows[0]["overrides"].startswith("env=tiny runs=2 env.max_steps=15")
     assert rows[1]["overrides"].endswith("env.dynamic_obstacles=3")
     md = (sweep / "summary.md").read_text()
-    assert "| 1 | " in md and "s12_n2_d3_nearest_random" in md and "(missing)" in md
+    assert "| 1 | " in md and "s12_n2_d3_nearest_random" in md and "(missing" in md
 
 
 def test_sweep__two_jobs_summarised_by_vorl_report(monkeypatch, capsys, tmp_path):

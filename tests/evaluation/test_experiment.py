@@ -171,7 +171,9 @@ def test_run_experiment__writes_rows_tables_and_plots_with_the_paper_beside(tmp_
     assert runs == sorted({r["setting"] for r in rows})
     acc = EventAccumulator(str(tmp_path / "tensorboard" / runs[0]))
     acc.Reload()
-    assert {"eval/sr", "eval/el_all", "eval/coverage"} <= set(acc.Tags()["scalars"])
+    assert {"eval/success_rate", "eval/el_all", "eval/coverage", "eval/coverage_t"} <= set(
+        acc.Tags()["scalars"]
+    )  # the tags of training's evaluations (vorl_trl.loggers.EVAL_TAGS)
 
 
 def test_run_experiment__settings_that_collide_fail_before_any_rollout(tmp_path, monkeypatch):

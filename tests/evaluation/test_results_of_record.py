@@ -270,3 +270,21 @@ def test_repository__docs_results_agree_with_results():
     assert pub.check_docs(docs) == [], "run `vorl-results docs` from the repository root"
     for preset in pub.PAPER_PRESETS:
         assert REPO / pub.DOCS_DIR / f"{preset}.md" in docs.pages
+
+
+def test_publish__commit_is_stated_only_for_a_run_that_recorded_none(run_dir, tmp_path):
+    installed = tmp_path / "installed"
+    shutil.copytree(run_dir, installed)
+    env_file = installed / "environment.json"
+    env = json.loads(env_file.read_text())
+    recorded = env["invocations"][-1]["git"]
+    for inv in env["invocations"]:
+        inv["git"] = None  # as a run from an installed package records it
+    env_file.write_text(json.dumps(env))
+    sha = "0123456789abcdef0123456789abcdef01234567"
+    target = pub.publish(installed, tmp_path / "r", partial=True, commit=sha)
+    git = json.loads((target / pub.MANIFEST).read_text())["git"]
+    assert git == {"commit": sha, "dirty": False, "stated_at_publish": True}
+    if recorded is not None:  # a run from a checkout keeps the commit it recorded
+        with pytest.raises(ValueError, match="recorded commit"):
+            pub.publish(run_dir, tmp_path / "r2", partial=True, commit=sha)

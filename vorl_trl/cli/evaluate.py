@@ -168,7 +168,8 @@ _nodes: list[DictConfig] = []  # and its composed config
 _resumed: dict = {}  # what a resume changes (`_check_resume`), for the run's history.jsonl
 
 # What a resumed run may change without resume_allow= (none of it changes a setting's results).
-RESUME_MAY_CHANGE = ("progress", "resume", "overwrite", "tensorboard", "animate", "resume_allow")
+RESUME_MAY_CHANGE = ("progress", "resume", "overwrite", "tensorboard", "logger", "animate",
+                     "resume_allow")
 
 
 def _check_resume(where: Path, node: DictConfig, typed: EvalConfig) -> dict:

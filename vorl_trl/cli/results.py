@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -84,7 +85,10 @@ def _publish(args: argparse.Namespace) -> int:
 
             register_configs()
             recorded = assets_by_composing(args.run_dir)
-    target = pub.publish(args.run_dir, args.results, args.preset, args.partial, recorded)
+    if args.commit is not None and not re.fullmatch(r"[0-9a-f]{40}", args.commit):
+        raise ValueError(f"--commit {args.commit}: give the full 40-hex-digit commit")
+    target = pub.publish(args.run_dir, args.results, args.preset, args.partial, recorded,
+                         args.commit)  # fmt: skip
     manifest = json.loads((target / pub.MANIFEST).read_text())
     git = manifest["git"]
     print(f"{PROG}: {args.run_dir} -> {target}: {manifest['settings']} settings, "
@@ -114,6 +118,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--preset", help="the preset it must be a run of (default: the run's)")
     p.add_argument("--partial", action="store_true",
                    help="publish a scaled or selected run too (its page says so)")  # fmt: skip
+    p.add_argument("--commit", help="the source commit (40 hex digits) of a run made from an "
+                   "installed package, which records no git commit of its own")  # fmt: skip
     p.add_argument("--docs", action="store_true", help="then regenerate the docs")
     paths(p)
     d = sub.add_parser("docs", help="regenerate the result pages, plots and README headline")

@@ -9,6 +9,7 @@ _EXPORTS = {
     "ConfigError": "vorl_trl.errors",
     "EnvConfig": "vorl_trl.env.config",
     "ExplorationEnv": "vorl_trl.env.exploration_env",
+    "ExplorationParallelEnv": "vorl_trl.env.pettingzoo",
     "GoalProvider": "vorl_trl.env.goals",
     "LiveMaskCategorical": "vorl_trl.env.action_mask",
     "NearestFrontierGoals": "vorl_trl.env.goals",

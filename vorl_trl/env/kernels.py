@@ -33,6 +33,49 @@ PARALLEL_MIN = 64
 PARALLEL_MIN_ROBOTS = 512
 
 
+# About how long numba takes to compile the world's kernels on one core (cache=True keeps them
+# on disk afterwards: later processes load them in a fraction of a second).
+COLD_COMPILE_S = 30
+_noted = False
+
+
+WORLD_KERNELS = ("vorl_trl.env.kernels", "vorl_trl.env.generation")
+
+
+def cold_kernels(modules: tuple[str, ...] = WORLD_KERNELS) -> list[str]:
+    """The modules of `modules` (imported ones) whose numba kernels all lack compiled code in
+    numba's on-disk cache for the current source (a fresh install, or the source changed: the
+    cache is per source file), none of them run in this process yet: the first calls compile
+    them. Empty when numba's cache internals are not as expected."""
+    import sys
+
+    cold = []
+    for name in modules:
+        module = sys.modules.get(name)
+        kernels = [obj for obj in vars(module or types.SimpleNamespace()).values()
+                   if isinstance(obj, numba.core.registry.CPUDispatcher)]  # fmt: skip
+        try:
+            if kernels and not any(k.overloads or k._cache._cache_file._load_index() for k in kernels):
+                cold.append(name)  # _load_index: {} when missing or stale
+        except Exception:  # noqa: BLE001 - numba internals: say nothing rather than fail
+            return []
+    return cold
+
+
+def note_cold_compile(modules: tuple[str, ...] = WORLD_KERNELS) -> None:
+    """One line on stderr, once per process, before the kernels of `modules` are first compiled
+    (a fresh install or a changed source): the first step then takes about COLD_COMPILE_S."""
+    global _noted
+    if _noted:
+        return
+    _noted = True
+    if cold_kernels(modules):
+        import sys
+
+        print(f"vorl-trl: compiling kernels (first run, ~{COLD_COMPILE_S} s; cached afterwards)...",
+              file=sys.stderr, flush=True)  # fmt: skip
+
+
 def parallel_worthwhile(worlds: int, robots: int) -> bool:
     """Whether one kernel call over `worlds` worlds of `robots` robots goes parallel."""
     return worlds >= PARALLEL_MIN or worlds * robots >= PARALLEL_MIN_ROBOTS

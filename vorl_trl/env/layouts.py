@@ -3,16 +3,22 @@ NumPy, one [H, W] bool map at a time (True = obstacle); imports nothing of the p
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
 
-_FOUR = np.array([[False, True, False], [True, True, True], [False, True, False]])  # 4-connected
+if TYPE_CHECKING:
+    import numpy as np
+
+# numpy and scipy are imported by the functions: the config modules import this one, and a
+# command's --help or config check loads neither
 
 
 def fill_components(obstacle: np.ndarray) -> np.ndarray:
     """Make every free cell outside the largest 4-connected free component an obstacle. [H, W] bool."""
-    from scipy import ndimage  # here: importing the configs stays light
+    import numpy as np
+    from scipy import ndimage
 
-    labels, n = ndimage.label(~obstacle, structure=_FOUR)
+    four = np.array([[False, True, False], [True, True, True], [False, True, False]])
+    labels, n = ndimage.label(~obstacle, structure=four)
     if n <= 1:
         return obstacle.copy()
     sizes = np.bincount(labels.ravel())
@@ -27,6 +33,8 @@ def closed_cells(obstacle: np.ndarray) -> int:
 
 def factory_layout(H: int, W: int) -> np.ndarray:
     """A warehouse: rows of 2-cell-deep shelves in blocks of 6, with 2-cell aisles and a cross aisle."""
+    import numpy as np
+
     obstacle = np.zeros((H, W), dtype=bool)
     cross = W // 2
     for r in range(2, H - 2, 4):  # shelf rows r, r+1; aisle rows r+2, r+3
@@ -38,6 +46,8 @@ def factory_layout(H: int, W: int) -> np.ndarray:
 
 
 def empty_layout(H: int, W: int) -> np.ndarray:
+    import numpy as np
+
     return np.zeros((H, W), dtype=bool)
 
 

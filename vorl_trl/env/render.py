@@ -21,19 +21,8 @@ import numpy as np
 import torch
 
 from vorl_trl.env import dynamics as dyn
+from vorl_trl.palette import OKABE_ITO
 
-# Okabe & Ito (2008), "Color Universal Design": distinguishable with every common colour-vision
-# deficiency
-OKABE_ITO = {
-    "black": (0, 0, 0),
-    "orange": (230, 159, 0),
-    "sky_blue": (86, 180, 233),
-    "bluish_green": (0, 158, 115),
-    "yellow": (240, 228, 66),
-    "blue": (0, 114, 178),
-    "vermillion": (213, 94, 0),
-    "reddish_purple": (204, 121, 167),
-}
 FREE_RGB = (255, 255, 255)
 OBSTACLE_RGB = (70, 70, 70)
 UNKNOWN_RGB = (196, 196, 196)

@@ -13,11 +13,13 @@ from vorl_trl.env import dynamics as dyn
 from vorl_trl.env.config import EnvConfig, check_explorable, check_seed, resolve_device
 from vorl_trl.env.generation import generate_worlds
 from vorl_trl.env.kernels import (
+    WORLD_KERNELS,
     StepOut,
     StepParams,
     StepState,
     StepWork,
     action_mask_kernel,
+    note_cold_compile,
     step_kernel,
 )
 from vorl_trl.env.maps import map_with_info
@@ -137,6 +139,8 @@ class World:
         self.state = WorldState.empty(B, N, D, H, W, self.T, dev, world_offset)
         self._mask: torch.Tensor | None = None  # cached action mask of the current state
         self._work = _step_work(B, N, D, H, W, cfg.sense_radius)  # the numba kernel's workspace
+        # the world generation runs numba kernels with either backend
+        note_cold_compile(WORLD_KERNELS if self.backend == "numba" else WORLD_KERNELS[1:])
         self.reset()
 
     # ------------------------------------------------------------------ reset

@@ -23,7 +23,6 @@ from vorl_trl.env.render import (
     MAX_CELL,
     MAX_FRAME_SIDE,
     OBSTACLE_RGB,
-    OKABE_ITO,
     ROBOT_KINDS,
     UNKNOWN_RGB,
     check_cell,
@@ -32,6 +31,7 @@ from vorl_trl.env.render import (
     tint,
 )
 from vorl_trl.evaluation.record import read_episode
+from vorl_trl.palette import OKABE_ITO
 
 __all__ = [
     "BRANCH_COLOURS", "BRANCH_NAMES", "MAX_CELL", "MAX_FRAME_SIDE", "TRAIL", "animate_episode",

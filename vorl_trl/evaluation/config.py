@@ -34,6 +34,7 @@ from vorl_trl.execution.config import (  # and every executor's config
     check_gate_config,
     gate_presets,
 )
+from vorl_trl.loggers import check_backend
 from vorl_trl.seeds import EVAL_SEED
 
 # Ranges of the executor / allocator options' numeric fields, by field name (every float field
@@ -125,8 +126,9 @@ class EvalConfig:
     (docs/spec.md section 6), and a setting's runs can be split into parts (`runs=60
     world_offset=40` gives worlds 40..99 of `runs=100`, episode for episode). `record` episodes (the
     first ones) are saved as docs/spec.md section 7 records, `animate` of them also as GIFs (animate
-    implies record >= animate); `tensorboard` adds eval/ scalars to the run dir; `experiment`
-    expands the run into several settings (see ExperimentConfig).
+    implies record >= animate); `tensorboard` adds eval/ scalars and each setting's HParams to the
+    run dir (TensorBoard's files; `logger=csv|wandb|mlflow` another backend, `vorl_trl.loggers`);
+    `experiment` expands the run into several settings (see ExperimentConfig).
     """
 
     runs: int = 100
@@ -135,6 +137,8 @@ class EvalConfig:
     record: int = 0
     animate: int = 0
     tensorboard: bool = False
+    # the metric logger of those logs (tensorboard | csv | wandb | mlflow); giving one logs
+    logger: str | None = None
     device: str = "cpu"
     progress: bool = True
     # a run dir to continue (`vorl-eval ... resume=DIR`): settings already done there are kept
@@ -176,6 +180,8 @@ class EvalConfig:
             raise ConfigError(f"animate must be >= 0, got {self.animate}")
         self.record = max(self.record, min(self.animate, self.runs))
         check_seed(self.seed)
+        if self.logger is not None:
+            check_backend(self.logger, "logger")
         self.env.validate()
         check_device(self.device)
         for group in ("executor", "allocator"):

@@ -16,7 +16,8 @@ settings that are the same), evaluates them in order, and writes into the run di
   `plots.py` build `table.md`, `table.tex` and the PNG plots;
 - `environment.json` (versions, git commit, machine, start time: `provenance.py`);
 - `episodes/<setting>/episode_<k>.npz` (record=K) and `.gif` (animate=K);
-- `tensorboard/<setting>/` event files with eval/<metric> scalars (tensorboard=true).
+- `tensorboard/<setting>/` event files with eval/<metric> scalars and the setting's HParams
+  (tensorboard=true; `logger=csv` writes `csv/<setting>/`, wandb and mlflow their own).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ from vorl_trl.evaluation.settings import (  # noqa: F401 - re-exported
 )
 
 # fields of a setting's config that do not change its results (a resumed setting may differ there)
-_NOT_RESULTS = ("progress", "resume", "overwrite", "tensorboard", "animate", "resume_allow")
+_NOT_RESULTS = ("progress", "resume", "overwrite", "tensorboard", "logger", "animate", "resume_allow")
 
 
 def setting_name(cfg: EvalConfig) -> str:
@@ -185,8 +186,9 @@ def run_experiment(
         if log is not None:
             log(f"{exp.name}: {len(outputs)} settings in {time.perf_counter() - start:.1f}s; "
                 f"wrote {', '.join(p.name for p in written)}")  # fmt: skip
-    if first.tensorboard:
-        write_tensorboard(out_dir / "tensorboard", outputs)
+    if first.tensorboard or first.logger is not None:
+        backend = first.logger or "tensorboard"
+        write_eval_logs(out_dir / backend, outputs, cfgs, backend)
     return outputs
 
 
@@ -282,25 +284,27 @@ def _animate(out_dir: Path, outputs: list[SettingOutput], count: int) -> None:
             animate_episode(path, path.with_suffix(".gif"))
 
 
-def write_tensorboard(log_dir: Path, outputs: list[SettingOutput]) -> Path:
-    """eval/<metric> scalars (step 0) and eval/coverage (mean over the runs, step = t) of each
-    setting in its own run, `log_dir`/<setting>/: the same tag for every setting and every job
-    of a sweep, so that TensorBoard overlays them (one run per job and setting)."""
-    from torch.utils.tensorboard import SummaryWriter
+def write_eval_logs(
+    log_dir: Path, outputs: list[SettingOutput], cfgs: list[EvalConfig], backend: str = "tensorboard"
+) -> Path:
+    """Each setting's run `log_dir`/<setting>/ through the `backend` logger
+    (`vorl_trl.loggers`): the evaluation metrics under their `EVAL_TAGS` names (step 0; the
+    tags training's evaluations use), eval/planner_share and eval/wall_s, the mean coverage
+    after each step (`COVERAGE_CURVE`, step = t), and the setting's HParams (its config with
+    those metrics). The same tags in every setting and job, so that TensorBoard overlays them
+    and compares them in its HParams tab."""
+    from vorl_trl.loggers import COVERAGE_CURVE, EVAL_TAGS, RunLogger, flat_params
 
-    keys = {"sr": "success", "el_success": "el_success", "el_all": "el_all", "overlap": "overlap",
-            "collisions": "collisions", "blocked": "blocked", "recoveries": "recoveries",
-            "switches": "switches", "final_coverage": "final_coverage"}  # fmt: skip
-    for out in outputs:
+    for out, cfg in zip(outputs, cfgs, strict=True):
         name, agg = out.setting.setting, out.entry["aggregate"]
-        with SummaryWriter(log_dir=str(log_dir / name)) as writer:
-            for tag, key in keys.items():
-                value = agg[key]["mean"]
-                if value is not None and not math.isnan(value):
-                    writer.add_scalar(f"eval/{tag}", value, 0)
-            writer.add_scalar("eval/planner_share", out.row["planner_share"], 0)
-            writer.add_scalar("eval/wall_s", out.row["wall_s"], 0)
-            curve = coverage_matrix(out.entry["episodes"]).mean(0)
-            for t, value in enumerate(curve.tolist()):
-                writer.add_scalar("eval/coverage", value, t)
+        logger = RunLogger(backend, log_dir, name)
+        row = {tag: agg[key]["mean"] for key, tag in EVAL_TAGS.items() if key in agg}
+        row["eval/planner_share"], row["eval/wall_s"] = out.row["planner_share"], out.row["wall_s"]
+        row = {k: v for k, v in row.items() if v is not None and not math.isnan(v)}
+        logger.log(row, 0)
+        curve = coverage_matrix(out.entry["episodes"]).mean(0)
+        for t, value in enumerate(curve.tolist()):
+            logger.log({COVERAGE_CURVE: value}, t)
+        logger.hparams(flat_params(asdict(cfg)), row, 0)
+        logger.close()
     return log_dir

@@ -165,7 +165,9 @@ def summary_text(summary: dict[str, Any]) -> str:
     return "\n".join([*lines, " }", "}"]) + "\n"
 
 
-def _episodes_csv(settings: list[RunSetting], offsets: dict[str, int]) -> str:
+def _episodes_csv(settings: list[RunSetting]) -> str:
+    """One row per episode; `world` is the episode's world index in the seed's stream (a split
+    run's metrics.json already counts from its `world_offset`)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(EPISODE_COLUMNS)
@@ -175,7 +177,7 @@ def _episodes_csv(settings: list[RunSetting], offsets: dict[str, int]) -> str:
 
     for s in settings:
         for e in s.episodes:
-            writer.writerow([s.name, offsets[s.name] + int(e["episode"]), int(bool(e["success"])),
+            writer.writerow([s.name, int(e["episode"]), int(bool(e["success"])),
                              "" if e["t_star"] is None else int(e["t_star"]), num(e["overlap"]),
                              int(e["collisions"]), int(e["recoveries"]),
                              num(e["planner_share"])])  # fmt: skip
@@ -217,8 +219,11 @@ def manifest_of(
     metrics: dict[str, Any],
     rows: list[dict[str, str]],
     recorded_assets: dict[str, list[dict]] | None = None,
+    commit: str | None = None,
 ) -> dict[str, Any]:
-    """The manifest of a run (the files' digests are added by `publish`)."""
+    """The manifest of a run (the files' digests are added by `publish`). `commit`: the source
+    commit of a run made from an installed package (which knows no git), as the publisher
+    states it; refused when the run recorded a commit of its own."""
     env_path = run_dir / ENVIRONMENT_FILE
     invocations = json.loads(env_path.read_text())["invocations"] if env_path.is_file() else []
     env = invocations[-1] if invocations else environment()
@@ -261,6 +266,11 @@ def manifest_of(
         "assets_recorded": assets_where,
         "ci_method": CI_METHOD,
     }
+    if commit is not None:
+        if doc["git"] is not None:
+            raise ValueError(f"the run recorded commit {doc['git']['commit']}; --commit is for a "
+                             "run from an installed package, which records none")  # fmt: skip
+        doc["git"] = {"commit": commit, "dirty": False, "stated_at_publish": True}
     commits = {json.dumps(i.get("git"), sort_keys=True) for i in invocations}
     if len(commits) > 1:
         doc["earlier_git"] = [i.get("git") for i in invocations[:-1]]
@@ -273,6 +283,7 @@ def publish(
     preset: str | None = None,
     partial: bool = False,
     recorded_assets: dict[str, list[dict]] | None = None,
+    commit: str | None = None,
 ) -> Path:
     """Publish the finished experiment run `run_dir` into `results_root/<preset>/` (replaced
     whole); its path. ValueError (one line) for a run dir that is not a finished experiment, a
@@ -296,11 +307,10 @@ def publish(
     metrics = json.loads((run_dir / "metrics.json").read_text())["settings"]
     with open(run_dir / "results.csv") as fh:
         rows = list(csv.DictReader(fh))
-    manifest = manifest_of(run_dir, name, exp, metrics, rows, recorded_assets)
+    manifest = manifest_of(run_dir, name, exp, metrics, rows, recorded_assets, commit)
     if _machine_path(manifest["command"]):
         raise ValueError(f"the run's command names a path of this machine: {manifest['command']}")
 
-    offsets = {s.name: int(metrics[s.name]["world_offset"]) for s in settings}
     summary = {"preset": name, "ci_method": CI_METHOD, "settings": {
         s.name: {k: metrics[s.name][k] for k in ("seed", "world_offset", "t_max", "wall_s",
                                                  "planner_share_pooled")}  # fmt: skip
@@ -317,7 +327,7 @@ def publish(
         shutil.copyfile(run_dir / "results.csv", tmp / "results.csv")
         shutil.copyfile(run_dir / "experiment.json", tmp / "experiment.json")
         atomic_write(tmp / "summary.json", summary_text(summary))
-        atomic_write(tmp / "episodes.csv", _episodes_csv(settings, offsets))
+        atomic_write(tmp / "episodes.csv", _episodes_csv(settings))
         if any(p["kind"] == "coverage" for p in exp["plots"]):
             atomic_write(tmp / "coverage.csv", _coverage_csv(settings))
         manifest["files"] = {f: sha256_of(tmp / f) for f in DATA_FILES if (tmp / f).is_file()}
@@ -513,6 +523,8 @@ def _provenance(preset: str, manifest: dict[str, Any]) -> list[str]:
     git = manifest.get("git")
     if git:
         tree = "clean tree" if not git["dirty"] else "with uncommitted changes"
+        if git.get("stated_at_publish"):
+            tree = "an installed package built from it, as stated at publish"
         commit = f"commit [`{git['commit'][:10]}`]({REPO_URL}/commit/{git['commit']}) ({tree})"
     else:
         commit = "no git commit recorded (an installed package)"
@@ -555,9 +567,15 @@ def page_published(preset: str, preset_dir: Path) -> tuple[str, list[tuple[str, 
              f"<!-- generated by `vorl-results docs` from {RESULTS_DIR}/{preset}/ "
              f"(data {data_digest(preset_dir)}): rerun it, do not edit this page -->", ""]  # fmt: skip
     if not manifest.get("complete", True):
-        lines += [f"> **Not the full preset**: a scaled or selected run (experiment.scale = "
-                  f"{manifest.get('scale')}, {manifest['settings']} settings), not comparable "
-                  "with the paper.", ""]  # fmt: skip
+        every = math.prod(len(levels) for levels in exp["axes"].values())
+        if manifest.get("scale", 1.0) != 1.0:
+            lines += [f"> **Not the full preset**: a scaled run (experiment.scale = "
+                      f"{manifest.get('scale')}, {manifest['settings']} settings), not comparable "
+                      "with the paper.", ""]  # fmt: skip
+        else:
+            lines += [f"> **A selected run**: {manifest['settings']} of the preset's {every} "
+                      "settings, at the preset's scale; the settings missing from the table "
+                      "below have not been run for this page.", ""]  # fmt: skip
     lines += [f"{_runs_text(manifest)}. Reproduce the run and publish it:", "",
               *_fence(manifest["command"], "vorl-results publish RUN_DIR   # the run dir it printed",
                       "vorl-results docs"), "",

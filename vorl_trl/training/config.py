@@ -14,6 +14,7 @@ from typing import Any
 from vorl_trl.env.config import EnvConfig, check_device, check_finite, check_range, env_preset
 from vorl_trl.errors import ConfigError
 from vorl_trl.execution.config import GateConfig, PolicyConfig, policy_config_from_dict
+from vorl_trl.loggers import check_backend
 from vorl_trl.seeds import EVAL_SEED, PRETRAIN_SEED, TRAIN_EVAL_SEED, TRAIN_SEED
 
 
@@ -109,7 +110,9 @@ class LoggerConfig:
     """`progress_bar`: `auto` (a tqdm bar on stderr when it is a terminal), `true`/`always` or
     `false`/`never`."""
 
-    tensorboard: bool = True
+    tensorboard: bool = True  # false: no metric logs at all
+    # the metric logger (vorl_trl.loggers): tensorboard | csv | wandb | mlflow, files in <run>/tb
+    backend: str = "tensorboard"
     progress_bar: str = "auto"
     # checkpoints/last.pt every this many frames, and always at the end and at SIGTERM /
     # Ctrl-C; None: every 10 % of collector.total_frames, at most 2M (`checkpoint_every`)
@@ -184,6 +187,8 @@ class TrainConfig:
         self.policy.validate()
         check_device(self.device)
         c, p = self.collector, self.ppo
+        if self.logger.tensorboard:
+            check_backend(self.logger.backend)
         if str(self.logger.progress_bar).lower() not in PROGRESS_BAR:
             raise ConfigError(
                 f"logger.progress_bar={self.logger.progress_bar!r}: use {', '.join(PROGRESS_BAR)}"

@@ -33,6 +33,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, ValueEstimators
 from vorl_trl.errors import ConfigError
 from vorl_trl.execution.dhc import DhcNet, masked_argmax
 from vorl_trl.integrity import CorruptFile, load_verified, save_atomic
+from vorl_trl.loggers import flat_params
 from vorl_trl.training.dqn_config import DqnTrainConfig
 from vorl_trl.training.dqn_env import ACTION, MASK, OBS, POS, H, make_dqn_env, make_replay_items
 from vorl_trl.training.ppo import _Signals, open_writer, start_run
@@ -219,7 +220,7 @@ def train(cfg: DqnTrainConfig, run_dir: str | Path) -> dict:
     if state["frames"] >= cfg.collector.total_frames:
         return {**state, "note": "nothing to do"}
     rb = _replay_buffer(cfg)
-    writer = open_writer(cfg.logger.tensorboard, run_dir, state["updates"])
+    writer = open_writer(cfg.logger, run_dir, state["frames"])  # the scalars' step: frames
     actor = TensorDictModule(DhcActor(learner.net, epsilons(cfg), cfg.seed + state["batches"]),
                              in_keys=[OBS, POS, H, MASK], out_keys=[ACTION, ("next", *H)])  # fmt: skip
     every = cfg.logger.checkpoint_every_updates
@@ -233,7 +234,10 @@ def train(cfg: DqnTrainConfig, run_dir: str | Path) -> dict:
         stop = _run_stage(sit, actor)
     sit.signals.restore()
     sit.save()
-    if writer is not None:
+    if writer is not None:  # this sitting's end: the run's final state so far
+        last = sit.history[-1] if sit.history else {}
+        metrics = {k: v for k, v in last.items() if k.startswith(("train/", "eval/"))}
+        writer.hparams(flat_params(asdict(cfg)), metrics, state["frames"])
         writer.close()
     return {**sit.write_metrics(), "stopped": stop}
 
@@ -381,17 +385,14 @@ def _updates(sit: _Sitting) -> dict[str, list[float]]:
 
 
 def _log_batch(sit: _Sitting, row: dict, stage: int) -> None:
-    """A log line every `logger.log_every` batches; the row's scalars to TensorBoard (flushed)."""
+    """A log line every `logger.log_every` batches; the row's scalars to the run's logger."""
     state = sit.state
     if state["batches"] % sit.cfg.logger.log_every == 0:
         log.info("batch %d: stage %d updates %d frames %d reward %.4f pass %.2f",
                  state["batches"], stage, state["updates"], state["frames"],
                  row["train/reward"], row["train/stage_pass_rate"])  # fmt: skip
     if sit.writer is not None:
-        for key, v in row.items():
-            if "/" in key:
-                sit.writer.add_scalar(key, v, state["frames"])
-        sit.writer.flush()
+        sit.writer.log(row, state["frames"])  # flushed: a killed run loses no logged point
 
 
 def _next_stage(sit: _Sitting, stage: int) -> bool:

@@ -15,6 +15,7 @@ from typing import ClassVar
 from vorl_trl.env.config import EnvConfig, check_finite, check_seed
 from vorl_trl.errors import ConfigError
 from vorl_trl.execution.config import DhcNetConfig
+from vorl_trl.loggers import check_backend
 
 
 @dataclass
@@ -79,7 +80,8 @@ class DqnCollectorConfig:
 
 @dataclass
 class DqnLoggerConfig:
-    tensorboard: bool = True
+    tensorboard: bool = True  # false: no metric logs at all
+    backend: str = "tensorboard"  # tensorboard | csv | wandb | mlflow (vorl_trl.loggers), <run>/tb
     checkpoint_every_updates: int = 2000  # DHC configs.py save_interval
     log_every: int = 1  # batches between metrics rows
 
@@ -130,6 +132,8 @@ class DqnTrainConfig:
         check_finite(self)
         if self.algo not in ("dhc", "pico"):
             raise ConfigError(f"algo must be dhc or pico, got {self.algo!r}")
+        if self.logger.tensorboard:
+            check_backend(self.logger.backend)
         check_seed(self.seed)
         self.net.validate()
         if (self.algo == "pico") != self.net.priority:

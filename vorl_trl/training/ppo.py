@@ -41,6 +41,7 @@ from vorl_trl.execution.policy import (
 )
 from vorl_trl.execution.rl_executor import RlExecutor
 from vorl_trl.integrity import CorruptFile, load_verified, save_atomic
+from vorl_trl.loggers import flat_params
 from vorl_trl.training.config import TrainConfig, resume_checkpoint
 from vorl_trl.training.envs import EPISODE_REWARD, make_goal_provider, make_train_env
 
@@ -317,7 +318,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     if frames >= cfg.collector.total_frames:
         return {"frames": frames, "iteration": iteration, "note": "nothing to do"}
 
-    writer = open_writer(cfg.logger.tensorboard, run_dir, frames)
+    writer = open_writer(cfg.logger, run_dir, frames)
     ckpt_path = run_dir / "checkpoints" / "last.pt"
     saved = ckpt_path.is_file()
     bar = tqdm(total=cfg.collector.total_frames, initial=frames, unit="frame", unit_scale=True,
@@ -393,7 +394,7 @@ def train(cfg: TrainConfig, run_dir: str | Path) -> dict:
     batches.close()
     bar.close()
     if writer is not None:
-        _write_hparams(writer, cfg, history)
+        _write_hparams(writer, cfg, history)  # this sitting's end: the run's final state so far
         writer.close()
     save_checkpoint(ckpt_path, net, optim, frames, iteration, cfg)
     summary = _write_metrics(run_dir, cfg, history, frames, start_frames, wall0)
@@ -495,7 +496,7 @@ def _train_row(frames, iteration, stats, data, row_values, optim, wall0, batch_f
 
 
 def _log_row(row: dict, writer) -> None:
-    """One log line of the iteration's row, and its scalars to TensorBoard (flushed)."""
+    """One log line of the iteration's row, and its scalars to the run's logger (flushed)."""
     log.info(
         "iteration %d: frames=%d reward=%.4f goals=%.3f approx_kl=%.4f %.0f frames/s%s",
         row["iteration"], row["frames"], row["train/reward"], row["train/goal_reach_rate"],
@@ -503,10 +504,7 @@ def _log_row(row: dict, writer) -> None:
         f" eval_sr={row['eval/success_rate']:.3f}" if "eval/success_rate" in row else "",
     )  # fmt: skip
     if writer is not None:
-        for key, value in row.items():
-            if "/" in key:
-                writer.add_scalar(key, value, row["frames"])
-        writer.flush()  # on disk each iteration: a killed run loses no logged point
+        writer.log(row, row["frames"])  # flushed: a killed run loses no logged point
 
 
 def _diverged(in_loss: bool, iteration: int, frames: int, kept: Path | None) -> TrainingDiverged:
@@ -566,26 +564,14 @@ def _value_stats(data: TensorDict) -> dict[str, float]:
 
 
 def _write_hparams(writer, cfg: TrainConfig, history: list[dict]) -> None:
-    """The run's hyperparameters (the flattened config) with its last metrics, in the run's own
-    event dir (run_name "."), so that the jobs of a sweep compare in TensorBoard's HParams tab."""
+    """The run's hyperparameters (the flattened config) with its last metrics (`loggers.RunLogger
+    .hparams`: replacing an earlier sitting's), so that the jobs of a sweep compare in
+    TensorBoard's HParams tab."""
     last = history[-1] if history else {}
     last_eval = next((h for h in reversed(history) if "eval/success_rate" in h), {})
-    metrics = {f"hparam/{k}": v for k, v in {**last, **last_eval}.items()
+    metrics = {k: v for k, v in {**last, **last_eval}.items()
                if k in ("train/reward", "train/episode_reward", "eval/success_rate", "eval/el_all")}
-    writer.add_hparams(_flat_hparams(asdict(cfg)), metrics, run_name=".",
-                       global_step=int(last.get("frames", 0)))  # fmt: skip
-
-
-def _flat_hparams(tree: dict, prefix: str = "") -> dict:
-    """Nested config -> {"ppo.lr": 1e-4, ...} of bool/int/float/str (None and lists as str)."""
-    out = {}
-    for key, value in tree.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(_flat_hparams(value, name + "."))
-        else:
-            out[name] = value if isinstance(value, (bool, int, float, str)) else str(value)
-    return out
+    writer.hparams(flat_params(asdict(cfg)), metrics, int(last.get("frames", 0)))
 
 
 def _rollout_stats(data: TensorDict) -> dict[str, float]:
@@ -630,14 +616,15 @@ def start_run(cfg, run_dir: str | Path) -> Path:
     return Path(run_dir)
 
 
-def open_writer(enabled: bool, run_dir: Path, step: int):
-    """TensorBoard writer of run_dir/tb, None unless `enabled`. A resumed run (`step` > 0: its
+def open_writer(logger_cfg, run_dir: Path, step: int):
+    """The run's metric logger (`vorl_trl.loggers.RunLogger` of `logger.backend`, files in
+    run_dir/tb), None with `logger.tensorboard=false`. A resumed run (`step` > 0: its
     checkpoint's step) drops the points the interrupted run logged after that checkpoint."""
-    if not enabled:
+    if not logger_cfg.tensorboard:
         return None
-    from torch.utils.tensorboard import SummaryWriter
+    from vorl_trl.loggers import RunLogger
 
-    return SummaryWriter(log_dir=str(run_dir / "tb"), purge_step=step + 1 if step else None)
+    return RunLogger(logger_cfg.backend, run_dir, "tb", resume_step=step)
 
 
 def _next_batch(batches, signals: _Signals) -> TensorDict | None:
