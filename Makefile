@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: setup
-	$(BIN)/vorl-eval executor=hybrid allocator=coupled gate=warm_static runs=8 record=1 animate=1
+	$(BIN)/vorl-eval runs=8 record=1 animate=1  # the paper's method: hybrid + coupled + warm_static
 
 test: setup
 	$(BIN)/python -m pytest -q -n auto  # pytest-xdist: one worker per core

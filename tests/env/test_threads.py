@@ -51,14 +51,16 @@ def test_threads__the_trainer_puts_the_kernels_on_torchs_omp_team():
     assert out.stdout.split() == ["2", "omp"]
 
 
+# a tiny evaluation (`--version` and --help answer before the command sets any thread state)
 EVAL_PROBE = """
-import sys, torch
+import sys, tempfile, torch
 from vorl_trl.cli import evaluate
-sys.argv = ["vorl-eval", "--version"]
+sys.argv = ["vorl-eval", "env=tiny", "runs=1", "env.max_steps=2", "executor=random",
+            "allocator=nearest", "progress=false", "hydra.run.dir=" + tempfile.mkdtemp()]
 try:
     evaluate.main()
-except SystemExit:
-    pass
+except SystemExit as exc:
+    assert not exc.code, exc.code
 print(torch.get_num_threads())
 """
 
